@@ -1,0 +1,121 @@
+"""Logging and report benchmark: µs per logged /step slot, and report time over many slots.
+
+    python benchmarks/bench_logging.py              # 10^6 slots, 200-slot episodes, 4 files
+    python benchmarks/bench_logging.py --slots 100000
+
+Targets: at most 15 µs per /step slot written (serialisation, chunking, the per-episode
+flush and the /episode record included), and at most 20 s for ``load_episodes`` +
+``summarise`` over 10^6 slots. Writing the logs is timed as the first figure; only the
+reduction is timed as the second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import wmcdt_cli  # noqa: F401
+except ModuleNotFoundError:  # a checkout without `pip install -e .`
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from wmcdt_cli.analysis import find_logs, load_episodes, summarise
+from wmcdt_cli.runlog import McapSink
+from wmcdt_cli.runlog.schemas import NUM_TOKENS
+
+GAMMA = 0.99
+
+
+def step_records(length: int, rng: np.random.Generator) -> list[dict]:
+    """One episode of realistic /step records, with the numpy types a training loop makes."""
+    records = []
+    for t in range(length):
+        mask = (rng.random(NUM_TOKENS) < 0.4).astype(np.uint8)
+        received = mask & (rng.random(NUM_TOKENS) < 0.95).astype(np.uint8)
+        records.append(
+            {
+                "episode": 0,
+                "t": t,
+                "x": np.float64(rng.uniform(0, 100)),
+                "y": np.float64(rng.uniform(0, 100)),
+                "z": np.float64(rng.uniform(5, 20)),
+                "yaw": np.float64(rng.uniform(-np.pi, np.pi)),
+                "action": rng.uniform(-1, 1, size=3),
+                "reward": np.float64(rng.normal(-0.01, 0.1)),
+                "distance": np.float64(rng.uniform(0, 140)),
+                "bits": np.int64(8 * mask.sum()),
+                "mask": mask,
+                "received": received,
+                "snr_db": np.float64(rng.normal(12, 4)),
+                "per": np.float64(rng.uniform(0, 0.1)),
+                "budget": 96,
+                "terminated": False,
+                "truncated": t == length - 1,
+            }
+        )
+    return records
+
+
+def episode_record(file: int, episode: int, length: int, steps: list[dict]) -> dict:
+    discount = GAMMA ** np.arange(length)
+    rewards = np.array([s["reward"] for s in steps])
+    bits = np.array([s["bits"] for s in steps])
+    return {
+        "episode": episode, "mode": "eval", "method": f"method-{file % 2}",
+        "budget": 96, "seed": file // 2, "env_seed": episode, "env_steps": (episode + 1) * length,
+        "length": length, "return": rewards.sum(), "discounted_return": discount @ rewards,
+        "bits": bits.sum(), "discounted_bits": discount @ bits, "gamma": GAMMA,
+        "success": episode % 3 == 0, "collision": episode % 7 == 0, "truncated": False,
+    }  # fmt: skip
+
+
+def write_logs(root: Path, slots: int, length: int, files: int) -> tuple[float, int]:
+    """Write ``slots`` /step slots over ``files`` files; return (seconds writing, slots)."""
+    rng = np.random.default_rng(0)
+    steps = step_records(length, rng)
+    episodes_per_file = max(1, slots // (length * files))
+    written, seconds = 0, 0.0
+    for file in range(files):
+        summaries = [episode_record(file, e, length, steps) for e in range(episodes_per_file)]
+        start = time.perf_counter()
+        with McapSink(root / f"run-{file}.mcap", {"config": {"yaml": f"seed: {file}"}}) as sink:
+            for episode, summary in enumerate(summaries):
+                for record in steps:
+                    record["episode"] = episode  # the sink serialises at once; reuse is safe
+                    sink.write("/step", record)
+                sink.write("/episode", summary)
+        seconds += time.perf_counter() - start
+        written += episodes_per_file * length
+    return seconds, written
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--slots", type=int, default=1_000_000, help="total /step slots")
+    parser.add_argument("--episode-length", type=int, default=200, help="slots per episode")
+    parser.add_argument("--files", type=int, default=4, help="log files to spread them over")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        write_seconds, slots = write_logs(root, args.slots, args.episode_length, args.files)
+        size_mb = sum(p.stat().st_size for p in root.iterdir()) / 1e6
+        start = time.perf_counter()
+        episodes, problems = load_episodes(find_logs([root]))
+        summary = summarise(episodes)
+        report_seconds = time.perf_counter() - start
+    assert not problems and summary.height == 2, (problems, summary)
+    print("| measure | value |")
+    print("|---|---:|")
+    print(f"| /step slots, episodes, files | {slots}, {episodes.height}, {args.files} |")
+    print(f"| log size | {size_mb:.1f} MB ({1e6 * size_mb / slots:.0f} B/slot) |")
+    print(f"| write, µs per /step slot (target ≤ 15) | {1e6 * write_seconds / slots:.2f} |")
+    print(f"| load_episodes + summarise, s (target ≤ 20 at 10^6) | {report_seconds:.3f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+# `wmcdt eval`: N evaluation episodes of one method at one per-slot bit budget.
+# Every key can be overridden after the command's options: `wmcdt eval --budget 96 seed=3`.
+defaults:
+  - eval_schema       # types of the top-level keys (wmcdt_cli/schema.py)
+  - _self_
+  - world: default
+  - channel: ideal
+  - method: oracle
+  - experiment: default
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+
+experiment_name: default   # first level of the run directory; experiment presets set it
+budget: 96                 # U_t, bits per slot (paper: {64, 96, 128, 160, 192})
+seed: 0                    # method seed (training seed for learned methods)
+gamma: 0.99                # discount of the logged discounted return and discounted bits
+tokens:
+  n: 32                    # N candidate semantic tokens per slot (paper Sec. V-A)
+  bits_per_token: 8        # codebook of 256 entries
+runs_root: ${oc.env:WMCDT_RUNS_ROOT,runs}
+run_dir: ${runs_root}/${experiment_name}/${method.name}/budget=${budget}/seed=${seed}
+force: false               # overwrite an existing eval log in the run directory
+eval:
+  episodes: 20
+  # Episode i is played on env seed seed_base + i for every method, budget and seed, so that
+  # rows of a report compare the same worlds.
+  seed_base: 1000000
+progress: true
+
+hydra:
+  run:
+    dir: ${run_dir}
+  sweep:
+    dir: ${runs_root}/${experiment_name}
+    subdir: ${method.name}/budget=${budget}/seed=${seed}
+  output_subdir: null      # the run directory holds our own config.yaml, not .hydra/
+  job:
+    chdir: false
+    env_set:
+      OMP_NUM_THREADS: "1"
+      MKL_NUM_THREADS: "1"

@@ -1,0 +1,2 @@
+# Uniform random actions in [-1, 1]^3; transmits nothing.
+name: random

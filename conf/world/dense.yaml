@@ -1,0 +1,5 @@
+# Twice the paper's default obstacle density.
+defaults:
+  - default
+name: dense
+n_obstacles: 120

@@ -1,0 +1,179 @@
+"""Reduction: numbers recomputed by hand on tiny logs, display rules, damaged inputs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from rich.console import Console
+
+from wmcdt_cli.analysis import (
+    find_logs,
+    load_episodes,
+    mean_ci,
+    return_per_kbit,
+    summarise,
+    to_csv,
+    to_markdown,
+    write_report,
+)
+from wmcdt_cli.runlog import McapSink
+
+# t quantile t_{0.975, 1}. With one degree of freedom t is the Cauchy distribution, whose
+# quantile is tan(π (p - 1/2)), so this is checkable without scipy: tan(0.475 π).
+T_975_DF1 = math.tan(0.475 * math.pi)
+
+
+def episode(
+    seed: int, success: bool, discounted_return: float, discounted_bits: float, **extra
+) -> dict:
+    """An /episode record; ``extra`` overrides or adds fields."""
+    return {
+        "episode": 0, "mode": "eval", "method": "wmcdt", "budget": 96, "seed": seed,
+        "env_seed": 7, "env_steps": 200, "length": 200, "return": discounted_return + 0.5,
+        "discounted_return": discounted_return, "bits": int(discounted_bits) + 10,
+        "discounted_bits": discounted_bits, "gamma": 0.99, "success": success,
+        "collision": not success, "truncated": False, **extra,
+    }  # fmt: skip
+
+
+def write_log(path: Path, episodes: list[dict]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with McapSink(path, {"config": {"yaml": ""}}) as sink:
+        for index, record in enumerate(episodes):
+            sink.write("/step", {"episode": index, "t": 0})
+            sink.write("/episode", {**record, "episode": index})
+    return path
+
+
+# Seed 0: R = 1.0 with C = 2000 bit, R = 0.5 with C = 500 bit. Seed 1: R = 2.0 and 1.0, both
+# with C = 1000 bit. Seed 0's ratio of means, 0.75 / 1.25 kbit = 0.6, differs from its mean
+# of ratios (0.5 + 1.0) / 2 = 0.75, so the test tells eq. P1 apart from the wrong estimator.
+HAND_EPISODES = [
+    episode(0, True, 1.0, 2000.0),
+    episode(0, False, 0.5, 500.0),
+    episode(1, True, 2.0, 1000.0),
+    episode(1, True, 1.0, 1000.0),
+]
+
+
+@pytest.fixture
+def hand_logs(tmp_path) -> Path:
+    write_log(tmp_path / "runs" / "s0.mcap", HAND_EPISODES[:2])
+    write_log(tmp_path / "runs" / "s1.mcap", HAND_EPISODES[2:])
+    write_log(tmp_path / "runs" / "b32" / "s0.mcap", [episode(0, True, 3.0, 4000.0, budget=32)])
+    return tmp_path / "runs"
+
+
+def test_stats_primitives():
+    assert mean_ci([2.0]) == (2.0, pytest.approx(math.nan, nan_ok=True))
+    assert all(math.isnan(v) for v in mean_ci([]))
+    # n = 3, mean 2, s = 1, half-width t_{0.975,2} · 1/√3 with t_{0.975,2} = 4.302652729...
+    mean, half = mean_ci(np.array([1.0, 2.0, 3.0]))
+    assert mean == 2.0 and half == pytest.approx(4.302652729911275 / math.sqrt(3))
+    assert return_per_kbit([1.0, 0.5], [2000.0, 500.0]) == pytest.approx(0.6)
+    assert math.isnan(return_per_kbit([1.0], [0.0]))
+
+
+def test_summary_matches_hand_arithmetic(hand_logs):
+    episodes, problems = load_episodes(find_logs([hand_logs]))
+    assert problems == [] and episodes.height == 5
+    summary = summarise(episodes)
+    assert summary["budget"].to_list() == [32, 96]  # sorted by mode, method, budget
+    row = summary.filter(pl.col("budget") == 96).row(0, named=True)
+    assert (row["episodes"], row["seeds"]) == (4, 2)
+    # Success per seed 1/2 and 2/2: mean 0.75, s = √((0.25² + 0.25²) / 1) = 0.25·√2,
+    # half-width t · s / √2 = t · 0.25.
+    assert row["success_rate"] == pytest.approx(0.75)
+    assert row["success_ci"] == pytest.approx(T_975_DF1 * 0.25)
+    assert row["collision_rate"] == pytest.approx(0.25)
+    # Discounted return per seed 0.75 and 1.5: mean 1.125, s = 0.375·√2, hw = t · 0.375.
+    assert row["discounted_return"] == pytest.approx(1.125)
+    assert row["discounted_return_ci"] == pytest.approx(T_975_DF1 * 0.375)
+    # kbit per seed (2 + 0.5)/2 = 1.25 and 1.0: mean 1.125.
+    assert row["kbit_per_episode"] == pytest.approx(1.125)
+    # Return per kbit per seed 0.75/1.25 = 0.6 and 1.5/1.0 = 1.5: mean 1.05, s = 0.45·√2,
+    # hw = t · 0.45.
+    assert row["return_per_kbit"] == pytest.approx(1.05)
+    assert row["return_per_kbit_ci"] == pytest.approx(T_975_DF1 * 0.45)
+    single = summary.filter(pl.col("budget") == 32).row(0, named=True)
+    assert single["return_per_kbit"] == pytest.approx(0.75)  # 3.0 / 4 kbit
+    assert math.isnan(single["return_per_kbit_ci"]) and math.isnan(single["success_ci"])
+
+
+def test_markdown_formats_rates_ci_and_significant_digits(hand_logs):
+    markdown = to_markdown(summarise(load_episodes(find_logs([hand_logs]))[0]))
+    lines = markdown.splitlines()
+    assert lines[1].startswith("| --- | ---: |")
+    budget_32, budget_96 = lines[2], lines[3]
+    assert "| 100.0 | 0.0 | 3.00 | 4.00 | 0.750 |" in budget_32  # one seed: no "±"
+    expected_success = f"{75.0:.1f} ± {100 * T_975_DF1 * 0.25:.1f}"  # 75.0 ± 317.7
+    assert f"| {expected_success} | 25.0 |" in budget_96
+    assert f"| 1.05 ± {T_975_DF1 * 0.45:.2f} |" in budget_96  # 3 significant digits
+
+
+def test_no_bits_shows_a_dash_never_nan_or_inf(tmp_path):
+    log = write_log(
+        tmp_path / "silent.mcap", [episode(0, True, 1.0, 0.0), episode(1, True, 2.0, 0.0)]
+    )
+    summary = summarise(load_episodes([log])[0])
+    assert math.isnan(summary["return_per_kbit"][0])
+    markdown = to_markdown(summary)
+    assert markdown.splitlines()[2].endswith("| 0.00 | — |")
+    assert "nan" not in markdown.lower() and "inf" not in markdown.lower()
+    to_csv(summary, tmp_path / "summary.csv")
+    assert (tmp_path / "summary.csv").read_text().splitlines()[1].endswith("0.0,,")
+
+
+def test_seeds_without_bits_are_left_out_of_return_per_kbit(tmp_path):
+    log = write_log(
+        tmp_path / "mixed.mcap", [episode(0, True, 1.0, 0.0), episode(1, True, 1.0, 500.0)]
+    )
+    row = summarise(load_episodes([log])[0]).row(0, named=True)
+    assert row["return_per_kbit"] == pytest.approx(2.0) and math.isnan(row["return_per_kbit_ci"])
+
+
+def test_damaged_file_is_reported_and_the_rest_reduced(hand_logs, tmp_path):
+    (hand_logs / "broken.mcap").write_bytes(b"\x00" * 100)
+    good = (hand_logs / "s0.mcap").read_bytes()
+    (hand_logs / "cut.mcap").write_bytes(good[: len(good) - 200])  # loses its summary
+    write_log(hand_logs / "report" / "stale.mcap", [episode(5, True, 9.0, 9.0)])
+    console = Console(record=True, width=200)
+    result = write_report([hand_logs], tmp_path / "out", console)
+    assert [p.name for p in result.files] == [
+        "s0.mcap",
+        "broken.mcap",
+        "cut.mcap",
+        "s0.mcap",
+        "s1.mcap",
+    ]
+    assert len(result.problems) == 2
+    assert any("broken.mcap: not an MCAP file" in p for p in result.problems)
+    assert any("cut.mcap: truncated after 2 complete episodes" in p for p in result.problems)
+    row = result.summary.filter(pl.col("budget") == 96).row(0, named=True)
+    assert row["episodes"] == 6 and row["seeds"] == 2  # cut.mcap's two episodes recovered
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "- Files read: 5\n- Episodes: 7\n- Problems: 2\n" in report
+    assert "broken.mcap: not an MCAP file" in report
+    assert [p.name for p in result.written] == ["report.md", "report.csv"]
+    assert pl.read_csv(tmp_path / "out" / "report.csv").height == 2
+    printed = console.export_text()
+    assert "problem:" in printed and "return / kbit" in printed
+
+
+def test_empty_input_still_writes_a_report(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = write_report([tmp_path / "empty"], tmp_path / "out", Console(quiet=True))
+    assert result.summary.height == 0 and "no .mcap files found" in result.problems[0]
+    assert "No episodes found." in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_conflicting_extra_fields_do_not_break_loading(tmp_path):
+    first = write_log(tmp_path / "a.mcap", [episode(0, True, 1.0, 100.0, info=[1, 2])])
+    second = write_log(tmp_path / "b.mcap", [episode(1, True, 1.0, 100.0, info="text")])
+    episodes, problems = load_episodes([first, second])
+    assert problems == [] and episodes.height == 2 and "info" not in episodes.columns
+    assert episodes.schema["discounted_return"] == pl.Float64

@@ -1,0 +1,179 @@
+"""CLI behaviour through typer's CliRunner: eval → MCAP → report, sweeps, and bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmcdt_cli.cli import app
+from wmcdt_cli.runlog import read_topics
+
+RUN = Path("default/oracle/budget=96/seed=0")
+
+
+def invoke(runner, *args):
+    return runner.invoke(app, list(args))
+
+
+def assert_one_line_error(result, *needles):
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    lines = [line for line in result.stderr.strip().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def test_help_lists_the_commands_of_this_release(runner):
+    result = invoke(runner, "--help")
+    assert result.exit_code == 0
+    assert "eval" in result.output and "report" in result.output
+    assert "train" not in result.output and "civ-corr" not in result.output
+
+
+def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):
+    result = invoke(runner, "eval", "--budget", "96", "--episodes", "2", "method=oracle")
+    assert result.exit_code == 0, result.output
+    run_dir = runs_root / RUN
+    assert (run_dir / "config.yaml").is_file()
+    log = read_topics(run_dir / "eval-budget=96.mcap", ["/step", "/episode"])
+    assert log.complete and log.problem is None
+    episodes, steps = log.records["/episode"], log.records["/step"]
+    assert [e["episode"] for e in episodes] == [0, 1]
+    assert len(steps) == sum(e["length"] for e in episodes)
+    assert episodes[-1]["env_steps"] == len(steps)
+    assert all(s["mask"] == [0] * 32 and s["per"] is None and s["bits"] == 0 for s in steps)
+    assert {e["env_seed"] for e in episodes} == {1_000_000, 1_000_001}
+    assert "success rate" in result.output and "return per kbit" in result.output
+    assert "—" in result.output  # the oracle sends no bits: no return-per-kbit
+    assert "config" in log.metadata and "versions" in log.metadata
+
+
+def test_logged_returns_match_the_steps(runner, runs_root):
+    assert invoke(runner, "eval", "--episodes", "2", "method=random").exit_code == 0
+    log = read_topics(runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap")
+    for ep in log.records["/episode"]:
+        rewards = np.array([s["reward"] for s in log.records["/step"]
+                            if s["episode"] == ep["episode"]])
+        assert ep["return"] == pytest.approx(rewards.sum())
+        assert ep["discounted_return"] == pytest.approx(
+            np.sum(0.99 ** np.arange(len(rewards)) * rewards))
+
+
+def test_same_config_and_seed_log_identical_numbers(runner, tmp_path):
+    logs = []
+    for name in ("a", "b"):
+        result = invoke(runner, "eval", "--episodes", "2", "method=random", "seed=4",
+                        f"runs_root={tmp_path / name}")
+        assert result.exit_code == 0, result.output
+        path = tmp_path / name / "default/random/budget=96/seed=4/eval-budget=96.mcap"
+        logs.append(read_topics(path, ["/step", "/episode"]).records)
+    assert logs[0] == logs[1]
+
+
+def test_cfg_job_prints_the_config_and_writes_nothing(runner, runs_root):
+    result = invoke(runner, "eval", "--budget", "64", "method=random", "--cfg", "job")
+    assert result.exit_code == 0, result.output
+    assert "budget: 64" in result.output and "name: random" in result.output
+    assert not runs_root.exists()
+
+
+def test_overrides_reach_the_config(runner, runs_root):
+    result = invoke(runner, "eval", "--episodes", "1", "method=random", "world.n_obstacles=5",
+                    "seed=3")
+    assert result.exit_code == 0, result.output
+    text = (runs_root / "default/random/budget=96/seed=3/config.yaml").read_text()
+    assert "n_obstacles: 5" in text
+
+
+@pytest.mark.slow
+def test_multirun_sweep_with_joblib_launcher(runner, runs_root):
+    result = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
+                    "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    assert result.exit_code == 0, result.output
+    for budget in (64, 96):
+        log = runs_root / f"default/random/budget={budget}/seed=0/eval-budget={budget}.mcap"
+        assert read_topics(log).complete
+
+
+def test_report_reduces_the_eval_logs(runner, runs_root, tmp_path):
+    for method in ("oracle", "random"):
+        assert invoke(runner, "eval", "--episodes", "2", f"method={method}").exit_code == 0
+    out = tmp_path / "rep"
+    result = invoke(runner, "report", str(runs_root), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    md = (out / "report.md").read_text()
+    assert "oracle" in md and "random" in md and (out / "report.csv").is_file()
+    assert "oracle" in result.output
+
+
+def test_report_names_a_truncated_file_and_reduces_the_rest(runner, runs_root, tmp_path):
+    assert invoke(runner, "eval", "--episodes", "2", "method=random").exit_code == 0
+    bad = runs_root / "default/broken/budget=96/seed=0"
+    bad.mkdir(parents=True)
+    good = runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap"
+    (bad / "eval-budget=96.mcap").write_bytes(good.read_bytes()[:200])
+    result = invoke(runner, "report", str(runs_root), "--out", str(tmp_path / "rep"))
+    assert result.exit_code == 0, result.output
+    assert "broken" in result.output and "random" in (tmp_path / "rep/report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["method=nope"], ["method", "oracle"]),
+        (["foo=1"], ["foo"]),
+        (["--budget", "-8"], ["budget"]),
+        (["--episodes", "0"], ["episodes"]),
+        (["--run", "does/not/exist"], ["does/not/exist"]),
+        (["world.z_min_m=100"], ["z_min_m"]),
+        (["seed=abc"], ["seed"]),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(runner, runs_root, args, needles):
+    assert_one_line_error(invoke(runner, "eval", *args), *needles)
+    assert not runs_root.exists()
+
+
+def test_unwritable_runs_root(runner, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    result = invoke(runner, "eval", "--episodes", "1", f"runs_root={blocker / 'runs'}")
+    assert_one_line_error(result, "runs_root")
+
+
+def test_existing_log_is_never_overwritten_without_force(runner, runs_root):
+    assert invoke(runner, "eval", "--episodes", "1", "method=random").exit_code == 0
+    log = runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap"
+    before = log.read_bytes()
+    assert_one_line_error(invoke(runner, "eval", "--episodes", "2", "method=random"), "--force")
+    assert log.read_bytes() == before
+    assert invoke(runner, "eval", "--episodes", "2", "method=random", "--force").exit_code == 0
+    assert len(read_topics(log).records["/episode"]) == 2
+
+
+def test_run_dir_of_another_config_is_refused(runner, runs_root):
+    assert invoke(runner, "eval", "--episodes", "1", "method=random").exit_code == 0
+    run = runs_root / "default/random/budget=96/seed=0"
+    (run / "eval-budget=96.mcap").rename(run / "old.mcap")
+    result = invoke(runner, "eval", "--episodes", "1", "--run", str(run), "method=random",
+                    "world.n_obstacles=3")
+    assert_one_line_error(result, "n_obstacles")
+
+
+def test_report_bad_inputs(runner, tmp_path):
+    assert_one_line_error(invoke(runner, "report", str(tmp_path / "missing")), "missing")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert_one_line_error(invoke(runner, "report", str(empty), "--out", str(tmp_path / "o")),
+                          "wmcdt eval")
+
+
+def test_python_dash_m_entry_point(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "wmcdt_cli", "--help"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "eval" in result.stdout

@@ -1,0 +1,51 @@
+"""Every config group option composes, and its slice builds the component it names."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import compose
+from omegaconf import OmegaConf
+
+from wmcdt_cli.channel import CHANNELS, make_channel
+from wmcdt_cli.launch import config_context, group_options
+from wmcdt_cli.methods import METHODS, make_agent
+from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
+
+GROUPS = ("world", "channel", "method", "experiment")
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_every_option_of_every_group_composes_and_builds(group):
+    options = group_options(group)
+    assert options, f"conf/{group}/ is empty"
+    with config_context():
+        for option in options:
+            cfg = compose(config_name="eval", overrides=[f"{group}={option}"])
+            plain = OmegaConf.to_container(cfg, resolve=True)
+            world = world_params_from_dict(plain["world"])
+            UAVWorldEnv(world).reset(seed=0)
+            make_agent(plain["method"], world)
+            make_channel(plain["channel"])
+
+
+def test_registries_match_config_groups():
+    assert set(group_options("method")) == set(METHODS)
+    assert set(group_options("channel")) == set(CHANNELS)
+
+
+def test_launcher_presets_compose():
+    with config_context():
+        for launcher in ("basic", "joblib", "joblib_local"):
+            cfg = compose(config_name="eval", overrides=[f"hydra/launcher={launcher}"],
+                          return_hydra_config=True)
+            assert cfg.hydra.launcher._target_
+
+
+def test_run_dir_layout_and_report_config():
+    with config_context():
+        cfg = compose(config_name="eval", overrides=["runs_root=R", "method=random", "budget=64",
+                                                     "seed=3", "experiment=smoke"])
+        assert cfg.run_dir == "R/smoke/random/budget=64/seed=3"
+        assert cfg.world.name == "easy" and cfg.eval.episodes == 3
+        report = compose(config_name="report", overrides=["runs_root=R"])
+        assert report.out_dir == "R/report"

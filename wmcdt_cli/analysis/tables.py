@@ -1,0 +1,146 @@
+"""Render the summary table as Markdown, CSV and a rich terminal table; write the report."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import polars as pl
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from wmcdt_cli.analysis.episodes import find_logs, load_episodes
+from wmcdt_cli.analysis.stats import summarise
+
+MISSING = "—"
+CI_NOTE = (
+    "Values are mean ± 95 % CI (Student t) over seeds, each seed's metric taken over its own "
+    f"episodes; no ± means a single seed. {MISSING} = undefined (return per kbit, no bits sent)."
+)
+
+
+def _fixed(value: float, ci: float, decimals: int) -> str:
+    if not math.isfinite(value):
+        return MISSING
+    if not math.isfinite(ci):
+        return f"{value:.{decimals}f}"
+    return f"{value:.{decimals}f} ± {ci:.{decimals}f}"
+
+
+def _percent(value: float, ci: float = math.nan) -> str:
+    return _fixed(100.0 * value, 100.0 * ci, 1)
+
+
+def _significant(value: float, ci: float = math.nan, digits: int = 3) -> str:
+    # Return per kbit spans decades across budgets; three significant digits of the mean fix
+    # the decimals, and the CI uses the same ones so the columns line up.
+    if not math.isfinite(value) or value == 0.0:
+        return _fixed(value, ci, digits - 1)
+    decimals = max(0, digits - 1 - math.floor(math.log10(abs(value))))
+    return _fixed(value, ci, decimals)
+
+
+# (header, right-aligned, row -> cell text), in display order.
+_COLUMNS: list[tuple[str, bool, Callable[[dict], str]]] = [
+    ("method", False, lambda row: str(row["method"])),
+    ("budget (bit/slot)", True, lambda row: str(row["budget"])),
+    ("mode", False, lambda row: str(row["mode"])),
+    ("episodes", True, lambda row: str(row["episodes"])),
+    ("seeds", True, lambda row: str(row["seeds"])),
+    ("success (%)", True, lambda row: _percent(row["success_rate"], row["success_ci"])),
+    ("collision (%)", True, lambda row: _percent(row["collision_rate"])),
+    (
+        "discounted return",
+        True,
+        lambda row: _fixed(row["discounted_return"], row["discounted_return_ci"], 2),
+    ),
+    ("kbit / episode", True, lambda row: _fixed(row["kbit_per_episode"], math.nan, 2)),
+    (
+        "return / kbit",
+        True,
+        lambda row: _significant(row["return_per_kbit"], row["return_per_kbit_ci"]),
+    ),
+]
+
+
+def _cells(summary: pl.DataFrame) -> list[list[str]]:
+    # None (a null from an empty group) reads as NaN so that it renders as MISSING too.
+    rows = [{k: math.nan if v is None else v for k, v in r.items()} for r in summary.to_dicts()]
+    return [[render(row) for _, _, render in _COLUMNS] for row in rows]
+
+
+def to_markdown(summary: pl.DataFrame) -> str:
+    """Return the summary as a GitHub Markdown table; NaN renders as an em dash."""
+    headers = [header for header, _, _ in _COLUMNS]
+    rule = ["---:" if right else "---" for _, right, _ in _COLUMNS]
+    lines = [headers, rule] + [
+        [cell.replace("|", r"\|") for cell in row] for row in _cells(summary)
+    ]
+    return "\n".join("| " + " | ".join(line) + " |" for line in lines) + "\n"
+
+
+def to_csv(summary: pl.DataFrame, path: Path) -> None:
+    """Write the raw summary numbers to ``path``; NaN is written as an empty field."""
+    floats = [name for name, dtype in summary.schema.items() if dtype.is_float()]
+    summary.with_columns(pl.col(floats).fill_nan(None)).write_csv(path)
+
+
+def print_rich(summary: pl.DataFrame, console: Console) -> None:
+    """Print the summary as a rich table, formatted as in :func:`to_markdown`."""
+    table = Table(title="wmcdt report", caption=CI_NOTE, caption_justify="left")
+    for header, right, _ in _COLUMNS:
+        table.add_column(header, justify="right" if right else "left")
+    for row in _cells(summary):
+        table.add_row(*row)
+    console.print(table)
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What :func:`write_report` read and wrote."""
+
+    summary: pl.DataFrame
+    problems: list[str]
+    written: list[Path]
+    files: list[Path]
+
+
+def write_report(paths: Iterable[Path], out_dir: Path, console: Console) -> ReportResult:
+    """Reduce every log under ``paths`` into ``out_dir``/report.md and report.csv.
+
+    Damaged files do not stop the report: their problems are listed in report.md and
+    printed after the table, and whatever could be recovered from them is counted.
+    """
+    paths = [Path(path) for path in paths]
+    files = find_logs(paths)
+    episodes, problems = load_episodes(files)
+    if not files:
+        problems.append(f"no .mcap files found in {', '.join(map(str, paths)) or 'no paths'}")
+    summary = summarise(episodes)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    markdown, csv = out_dir / "report.md", out_dir / "report.csv"
+    markdown.write_text(_report_markdown(len(files), episodes.height, problems, summary))
+    to_csv(summary, csv)
+    print_rich(summary, console)
+    for problem in problems:
+        # Text, not markup: a path such as runs/[a]/x.mcap must print as it is.
+        console.print(Text(f"problem: {problem}", style="yellow"))
+    return ReportResult(summary=summary, problems=problems, written=[markdown, csv], files=files)
+
+
+def _report_markdown(files: int, episodes: int, problems: list[str], summary: pl.DataFrame) -> str:
+    lines = [
+        "# wmcdt report",
+        "",
+        f"- Files read: {files}",
+        f"- Episodes: {episodes}",
+        f"- Problems: {len(problems) or 'none'}",
+        *[f"  - {problem}" for problem in problems],
+        "",
+    ]
+    body = to_markdown(summary) + "\n" + CI_NOTE if summary.height else "No episodes found."
+    return "\n".join(lines) + "\n" + body + "\n"

@@ -1,0 +1,147 @@
+"""The ``wmcdt`` command line: a thin composition root over Hydra configs.
+
+Each command turns its options into Hydra overrides, validates the composed config, and hands
+everything to Hydra's real entry point (``launch.run_hydra``), so ``-m`` sweeps, launchers and
+``--cfg job`` work as in any Hydra application.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
+from rich.console import Console
+
+from .errors import UserError, fail
+from .evaluate import preflight
+from .launch import compose_checked, run_hydra, split_args
+from .runs import check_writable
+
+HYDRA_ARGS = {"allow_extra_args": True, "ignore_unknown_options": True}
+OVERRIDES_HELP = (
+    "Hydra overrides and flags follow the options, e.g. [bold]method=oracle "
+    "world.n_obstacles=60 seed=3[/], [bold]-m budget=64,96[/], [bold]hydra/launcher=joblib[/], "
+    "[bold]--cfg job[/]."
+)
+
+app = typer.Typer(
+    name="wmcdt",
+    help="World-model causal digital twins for goal-oriented semantic communication: "
+    "simulate, evaluate and report the closed UAV sensing-communication-control loop.",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+
+def _quote(path: Path) -> str:
+    text = str(path)
+    if "'" in text:
+        raise UserError(f"path {text!r} contains a quote; rename it or pass run_dir=... yourself")
+    return f"'{text}'"
+
+
+def _eval_task(cfg: DictConfig) -> None:
+    from .evaluate import evaluate
+    from .progress import ProgressSink, print_summary
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    interactive = hydra_cfg.mode == RunMode.RUN and bool(cfg.progress)
+    console = Console(stderr=True)
+    title = f"{cfg.method.name} · budget {cfg.budget} bits/slot · seed {cfg.seed}"
+    progress = ProgressSink(int(cfg.eval.episodes), title, console) if interactive else None
+    try:
+        result = evaluate(cfg, run_dir, progress)
+    except UserError as exc:
+        fail(str(exc))
+    print_summary(Console(), f"{title} — {result.log_path}", result.episodes)
+
+
+@app.command("eval", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def eval_command(
+    ctx: typer.Context,
+    budget: Annotated[int | None, typer.Option(help="Per-slot uplink budget U_t in bits.")] = None,
+    episodes: Annotated[
+        int | None, typer.Option(help="Evaluation episodes (fixed env seeds).")
+    ] = None,
+    run: Annotated[
+        Path | None, typer.Option(help="Existing run directory to evaluate into.")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing eval log.")] = False,
+) -> None:
+    """Play evaluation episodes and write [bold]eval-budget=<U>.mcap[/] in the run directory."""
+    try:
+        flags, overrides = split_args(list(ctx.args))
+        if budget is not None:
+            if budget < 0:
+                raise UserError(f"--budget {budget} is negative; give bits per slot >= 0")
+            overrides.append(f"budget={budget}")
+        if episodes is not None:
+            if episodes < 1:
+                raise UserError(f"--episodes {episodes}; evaluate at least 1 episode")
+            overrides.append(f"eval.episodes={episodes}")
+        if run is not None:
+            if not run.is_dir():
+                raise UserError(f"--run {run} does not exist; pass an existing run directory")
+            if {"-m", "--multirun"} & set(flags):
+                raise UserError("--run names one run directory; it cannot be combined with -m")
+            overrides.append(f"run_dir={_quote(run.resolve())}")
+        if force:
+            overrides.append("force=true")
+        for cfg in compose_checked("eval", overrides):
+            preflight(cfg, Path(cfg.run_dir))
+    except UserError as exc:
+        fail(str(exc))
+    run_hydra("eval", _eval_task, [*flags, *overrides], prog="wmcdt eval")
+
+
+@app.command("report", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def report_command(
+    targets: Annotated[
+        list[str] | None,
+        typer.Argument(
+            help="Run directories or .mcap files (default: the runs root); key=value overrides "
+            "may follow.",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output directory (default runs/report).")
+    ] = None,
+) -> None:
+    """Reduce [bold]/episode[/] logs into report.md and report.csv and print the table."""
+    from .analysis import write_report
+
+    try:
+        paths, overrides = [], []
+        for item in targets or []:
+            if Path(item).exists():
+                paths.append(Path(item))
+            elif "=" in item:
+                overrides.append(item)
+            else:
+                raise UserError(f"{item} does not exist; pass run directories or .mcap files")
+        (cfg,) = compose_checked("report", overrides)[:1]
+        paths = paths or [Path(cfg.runs_root)]
+        if not any(p.exists() for p in paths):
+            raise UserError(f"{paths[0]} does not exist; run `wmcdt eval` first or pass a path")
+        out_dir = out or Path(cfg.out_dir)
+        check_writable(out_dir)
+        result = write_report(paths, out_dir, Console())
+    except UserError as exc:
+        fail(str(exc))
+    if result.summary.height == 0:
+        fail(
+            f"no complete episode found under {', '.join(map(str, paths))}; run `wmcdt eval` first"
+        )
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

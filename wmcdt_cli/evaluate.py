@@ -1,0 +1,139 @@
+"""`wmcdt eval`: play fixed evaluation episodes of one method and log them to MCAP."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from .channel import make_channel
+from .errors import UserError
+from .loop import EpisodeSpec, run_episode
+from .methods import METHODS, make_agent
+from .runlog import McapSink, RunLog
+from .runs import check_run_dir, check_writable, claim_run_dir
+from .world import UAVWorldEnv, world_params_from_dict
+
+VERSIONED = (
+    "wmcdt",
+    "numpy",
+    "pymunk",
+    "gymnasium",
+    "hydra-core",
+    "omegaconf",
+    "mcap",
+    "orjson",
+    "torch",
+    "numba",
+)
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    log_path: Path
+    episodes: list[dict[str, Any]]
+
+
+def eval_log_name(budget: int) -> str:
+    return f"eval-budget={budget}.mcap"
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def agent_seed(seed: int, episode: int) -> int:
+    """Per-episode agent seed: distinct per method seed and episode, stable across runs."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def build_components(cfg: DictConfig):
+    """World params, agent and channel of ``cfg``; an invalid slice raises UserError."""
+    try:
+        world = world_params_from_dict(OmegaConf.to_container(cfg.world, resolve=True))
+        agent = make_agent(OmegaConf.to_container(cfg.method, resolve=True), world)
+        channel = make_channel(OmegaConf.to_container(cfg.channel, resolve=True))
+    except (ValueError, TypeError) as exc:
+        raise UserError(f"invalid configuration: {exc}") from exc
+    return world, agent, channel
+
+
+def preflight(cfg: DictConfig, run_dir: Path) -> None:
+    """Every check that can fail before anything is written; raises UserError."""
+    if cfg.method.name not in METHODS:
+        raise UserError(f"unknown method {cfg.method.name!r}; available: {', '.join(METHODS)}")
+    if int(cfg.budget) < 0:
+        raise UserError(f"budget={cfg.budget} is negative; give the per-slot budget in bits >= 0")
+    if int(cfg.eval.episodes) < 1:
+        raise UserError(f"eval.episodes={cfg.eval.episodes}; evaluate at least 1 episode")
+    build_components(cfg)
+    check_writable(run_dir)
+    final = run_dir / eval_log_name(int(cfg.budget))
+    if final.exists() and not cfg.force:
+        raise UserError(f"{final} exists; pass --force to replace it, or choose another --run")
+    check_run_dir(run_dir, cfg, force=bool(cfg.force))
+
+
+def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
+    """Run ``cfg.eval.episodes`` episodes into ``run_dir/eval-budget=<U>.mcap``.
+
+    ``progress`` is an optional extra log sink (the CLI's progress bar). With ``force`` an
+    existing log is replaced only once the new one is complete.
+    """
+    preflight(cfg, run_dir)
+    world, agent, channel = build_components(cfg)
+    final = run_dir / eval_log_name(int(cfg.budget))
+    claim_run_dir(run_dir, cfg, force=bool(cfg.force))
+    partial = final.with_name(final.name + ".partial")
+    partial.unlink(missing_ok=True)
+    metadata = {
+        "config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
+        "versions": package_versions(),
+    }
+    env = UAVWorldEnv(world)
+    slot_ns = int(round(world.slot_s * 1e9))
+    clock_state = {"slots": 0}
+    sinks = [McapSink(partial, metadata, clock=lambda: clock_state["slots"] * slot_ns)]
+    if progress is not None:
+        sinks.append(progress)
+    episodes: list[dict[str, Any]] = []
+    with RunLog(sinks) as log:
+        counted = _SlotCounter(log, clock_state)
+        for i in range(int(cfg.eval.episodes)):
+            spec = EpisodeSpec(
+                episode=i,
+                env_seed=int(cfg.eval.seed_base) + i,
+                agent_seed=agent_seed(cfg.seed, i),
+                mode="eval",
+                method=agent.name,
+                budget=int(cfg.budget),
+                seed=int(cfg.seed),
+                gamma=float(cfg.gamma),
+                n_tokens=int(cfg.tokens.n),
+            )
+            episodes.append(run_episode(env, agent, channel, counted, spec, clock_state["slots"]))
+    os.replace(partial, final)
+    return EvalResult(final, episodes)
+
+
+class _SlotCounter:
+    """Advances the simulated clock on every ``/step`` so log times are slot times."""
+
+    def __init__(self, log: RunLog, state: dict):
+        self.log, self.state = log, state
+
+    def write(self, topic: str, record: dict) -> None:
+        if topic == "/step":
+            self.state["slots"] += 1
+        self.log.write(topic, record)

@@ -1,0 +1,173 @@
+"""Hand a typer command's overrides to Hydra's real entry point, after validating them.
+
+Hydra reports a bad override with a multi-line message and exit status 1, after it may already
+have created output directories. So every command first composes its config (once per value of
+each sweep) with the compose API, turns any failure into one line and exit status 2, and only
+then calls the ``@hydra.main`` function with ``sys.argv`` set, so that ``-m``, ``--cfg job``,
+``--info`` and launchers behave exactly as in any Hydra app.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import hydra
+from hydra import compose, initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException, MissingConfigException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException, ValidationError
+
+from .errors import UserError
+from .schema import register as _register_schemas
+
+_register_schemas()
+
+CONFIG_MODULE = "wmcdt_cli.conf"
+# Hydra's own flags and whether each takes a value (see `hydra --help`).
+FLAGS_WITH_VALUE = {
+    "--cfg",
+    "-c",
+    "--package",
+    "-p",
+    "--config-path",
+    "-cp",
+    "--config-name",
+    "-cn",
+    "--config-dir",
+    "-cd",
+    "--experimental-rerun",
+}
+FLAGS_OPTIONAL_VALUE = {"--info", "-i"}
+FLAGS = {
+    "--multirun",
+    "-m",
+    "--resolve",
+    "--help",
+    "-h",
+    "--hydra-help",
+    "--version",
+    "--shell-completion",
+    "-sc",
+}
+
+
+def split_args(args: list[str]) -> tuple[list[str], list[str]]:
+    """Separate Hydra flags (``-m``, ``--cfg job``, ...) from ``key=value`` overrides."""
+    flags, overrides, i = [], [], 0
+    while i < len(args):
+        arg = args[i]
+        if arg in FLAGS_WITH_VALUE and i + 1 < len(args):
+            flags += [arg, args[i + 1]]
+            i += 2
+        elif arg in FLAGS_OPTIONAL_VALUE:
+            flags.append(arg)
+            if i + 1 < len(args) and "=" not in args[i + 1] and not args[i + 1].startswith("-"):
+                flags.append(args[i + 1])
+                i += 1
+            i += 1
+        elif arg in FLAGS or arg.startswith("--"):
+            if arg not in FLAGS:
+                raise UserError(f"unknown option {arg!r}; see `--help` for this command's options")
+            flags.append(arg)
+            i += 1
+        else:
+            overrides.append(arg)
+            i += 1
+    return flags, overrides
+
+
+def override_variants(overrides: list[str]) -> list[list[str]]:
+    """One override list per sweep value, the others at their first value."""
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except HydraException as exc:
+        raise UserError(f"cannot parse overrides {overrides}: {_first_line(exc)}") from exc
+    firsts, sweeps = [], []
+    for i, ov in enumerate(parsed):
+        if ov.is_sweep_override():
+            values = list(ov.sweep_string_iterator())
+            firsts.append(f"{ov.get_key_element()}={values[0]}")
+            sweeps += [(i, f"{ov.get_key_element()}={v}") for v in values[1:]]
+        else:
+            firsts.append(overrides[i])
+    variants = [firsts]
+    for i, text in sweeps:
+        variants.append([*firsts[:i], text, *firsts[i + 1 :]])
+    return variants
+
+
+@contextmanager
+def config_context() -> Iterator[None]:
+    GlobalHydra.instance().clear()
+    with initialize_config_module(CONFIG_MODULE, version_base="1.3"):
+        yield
+
+
+def compose_checked(config_name: str, overrides: list[str]) -> list[DictConfig]:
+    """Compose every sweep variant; a failure becomes a one-line UserError."""
+    out = []
+    with config_context():
+        for variant in override_variants(overrides):
+            try:
+                cfg = compose(config_name=config_name, overrides=variant)
+                OmegaConf.resolve(cfg)
+            except MissingConfigException as exc:
+                raise UserError(_missing_option(exc)) from exc
+            except (HydraException, OmegaConfBaseException, ValueError) as exc:
+                raise UserError(_explain(exc)) from exc
+            out.append(cfg)
+    return out
+
+
+def group_options(group: str) -> list[str]:
+    with config_context():
+        return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+
+
+def _missing_option(exc: MissingConfigException) -> str:
+    missing = exc.missing_cfg_file or "?"
+    group, _, option = missing.rpartition("/")
+    if exc.options:
+        return (f"unknown {group or 'config'} option {option!r}; available: "
+                f"{', '.join(sorted(exc.options))}")
+    return f"{_first_line(exc)}; check the config name"
+
+
+def _explain(exc: Exception) -> str:
+    cause = exc.__cause__ if isinstance(exc.__cause__, OmegaConfBaseException) else exc
+    if isinstance(cause, ValidationError):
+        key = getattr(cause, "full_key", "?")
+        return f"{key}: {_first_line(cause)}; fix the value of {key}=..."
+    text = " ".join(str(exc).split())
+    if "Could not override" in text or "not in struct" in text or "Key '" in text:
+        key = text.split("'")[1] if "'" in text else "?"
+        return (
+            f"unknown config key '{key}'; list the keys with `--cfg job`, "
+            f"or add a new key with +{key}=VALUE"
+        )
+    return text[:300]
+
+
+def _first_line(exc: Exception) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+
+
+def run_hydra(
+    config_name: str, task: Callable[[DictConfig], object], argv: list[str], prog: str
+) -> None:
+    """Call ``task`` through ``@hydra.main`` with ``argv`` as the command line."""
+    main = hydra.main(
+        version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}", config_name=config_name
+    )(task)
+    GlobalHydra.instance().clear()
+    saved = sys.argv
+    sys.argv = [prog, *argv]
+    try:
+        main()
+    finally:
+        sys.argv = saved
+        GlobalHydra.instance().clear()

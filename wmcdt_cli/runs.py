@@ -1,0 +1,66 @@
+"""Run directories: ``<runs_root>/<experiment>/<method>/budget=<U>/seed=<s>/`` and config.yaml."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import yaml
+from omegaconf import DictConfig, OmegaConf
+
+from .errors import UserError
+
+# Keys that may differ between two commands sharing a run directory.
+VOLATILE_KEYS = ("eval", "force", "progress", "run_dir", "runs_root")
+
+
+def stored_identity(cfg: dict) -> dict:
+    return {k: v for k, v in cfg.items() if k not in VOLATILE_KEYS}
+
+
+def check_writable(path: Path) -> None:
+    """The nearest existing ancestor of ``path`` must be a writable directory."""
+    probe = path.absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK):
+        why = "is not a directory" if not probe.is_dir() else "is not writable"
+        raise UserError(f"cannot create {path}: {probe} {why}; choose another runs_root=DIR")
+
+
+def check_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> None:
+    """Refuse a run directory whose config.yaml records a different configuration."""
+    path = run_dir / "config.yaml"
+    if force or not path.exists():
+        return
+    old = yaml.safe_load(path.read_text()) or {}
+    new = OmegaConf.to_container(cfg, resolve=True)
+    diff = _first_difference(stored_identity(old), stored_identity(new))
+    if diff:
+        raise UserError(f"{path} belongs to a different configuration ({diff}); use another "
+                        "experiment_name=... or --run DIR, or pass --force")
+
+
+def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> Path:
+    """Create ``run_dir`` and write its ``config.yaml`` (after ``check_run_dir``)."""
+    check_run_dir(run_dir, cfg, force)
+    path = run_dir / "config.yaml"
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create run directory {run_dir}: {exc.strerror}; "
+                        "choose a writable runs_root=DIR") from exc
+    tmp = path.with_name("config.yaml.tmp")
+    tmp.write_text(OmegaConf.to_yaml(OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))))
+    tmp.replace(path)
+    return path
+
+
+def _first_difference(old, new, prefix: str = "") -> str | None:
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new)):
+            found = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
+            if found:
+                return found
+        return None
+    return None if old == new else f"{prefix.rstrip('.')}: {old!r} -> {new!r}"

@@ -1,0 +1,54 @@
+"""Typed schema of the top-level config: Hydra rejects a mistyped override at composition.
+
+Component slices (``world``, ``channel``, ``method``) stay untyped here: each component
+validates its own slice when it is built (e.g. ``world_params_from_dict``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class TokensSchema:
+    n: int = 32
+    bits_per_token: int = 8
+
+
+@dataclass
+class EvalLoopSchema:
+    episodes: int = 20
+    seed_base: int = 1_000_000
+
+
+@dataclass
+class EvalSchema:
+    experiment_name: str = MISSING
+    budget: int = MISSING
+    seed: int = MISSING
+    gamma: float = MISSING
+    tokens: TokensSchema = field(default_factory=TokensSchema)
+    runs_root: str = MISSING
+    run_dir: str = MISSING
+    force: bool = False
+    eval: EvalLoopSchema = field(default_factory=EvalLoopSchema)
+    progress: bool = True
+    world: Any = MISSING
+    channel: Any = MISSING
+    method: Any = MISSING
+
+
+@dataclass
+class ReportSchema:
+    runs_root: str = MISSING
+    out_dir: str = MISSING
+
+
+def register() -> None:
+    store = ConfigStore.instance()
+    store.store(name="eval_schema", node=EvalSchema)
+    store.store(name="report_schema", node=ReportSchema)

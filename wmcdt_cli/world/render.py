@@ -1,0 +1,308 @@
+"""2.5D first-person renderer: one ray per image column, painted by occlusion intervals.
+
+Each column's ray is intersected with every footprint in range and field of view (circles and
+rotated boxes, the goal beacon and the boundary fence). A prism hit at perpendicular distance d_n
+(near face) and d_f (far face) with height h covers the image rows between
+
+    top = c_y - f (h - z) / (d_n if h > z else d_f)      (wall top, or far roof edge from above)
+    bot = c_y + f z / d_n                                 (its foot on the ground)
+
+Taken nearest first, hit k is visible from ``top_k`` down to ``min(bot_k, min_{j<k} top_j)``:
+every nearer prism reaches the ground below hit k's foot, so what it hides is one interval, and a
+column is finished once its occluded span reaches the top row. Pixels are shaded by the height
+at which the camera ray meets the wall relative to the prism's height (dark foot, bright top,
+flat roof) and hazed with distance; the ground is hazed with its distance along the ray.
+
+The per-column loops are compiled with numba (cached on disk): the same algorithm in NumPy
+costs ~10x more per frame, and the render dominates a world step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .layout import CIRCLE, Layout
+from .params import CameraParams
+
+SKY_TOP = np.array([70.0, 120.0, 200.0])
+SKY_HORIZON = np.array([175.0, 200.0, 230.0])
+GROUND_NEAR = np.array([95.0, 120.0, 70.0])
+HAZE = np.array([185.0, 195.0, 205.0])
+CIRCLE_COLOR = np.array([120.0, 130.0, 165.0])
+BOX_COLOR = np.array([170.0, 135.0, 100.0])
+BEACON_COLOR = np.array([240.0, 50.0, 40.0])
+FENCE_COLOR = np.array([60.0, 60.0, 70.0])
+ROOF_SHADE = 1.05
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Render-side arrays of one layout; the goal beacon is the last (circular) prism."""
+
+    kind: np.ndarray
+    center: np.ndarray  # (K, 2)
+    half: np.ndarray  # (K, 2)
+    cos_sin: np.ndarray  # (K, 2)
+    height: np.ndarray
+    rgb: np.ndarray  # (K, 3)
+    area_size_m: float
+
+
+def build_scene(layout: Layout, cam: CameraParams) -> Scene:
+    """Precompute the per-layout arrays the renderer needs."""
+    circles = layout.kind == CIRCLE
+    # A per-obstacle tint keeps neighbouring prisms distinguishable without encoding height.
+    tint = 0.85 + 0.3 * ((np.arange(layout.n) * 0.618034) % 1.0)
+    rgb = np.where(circles[:, None], CIRCLE_COLOR, BOX_COLOR) * tint[:, None]
+    beacon_r = cam.beacon_radius_m
+    return Scene(
+        kind=np.append(layout.kind, CIRCLE).astype(np.int64),
+        center=np.vstack([layout.center_m, layout.goal_xy_m[None, :]]),
+        half=np.vstack([np.column_stack([layout.half_x_m, layout.half_y_m]), [beacon_r, beacon_r]]),
+        cos_sin=np.vstack(
+            [np.column_stack([np.cos(layout.angle_rad), np.sin(layout.angle_rad)]), [1.0, 0.0]]
+        ),
+        height=np.append(layout.height_m, cam.beacon_height_m),
+        rgb=np.vstack([rgb, BEACON_COLOR]),
+        area_size_m=float(layout.area_size_m),
+    )
+
+
+class FirstPersonCamera:
+    """Renders uint8 (H, W, 3) images of a Scene; holds only per-camera constants."""
+
+    def __init__(self, cam: CameraParams):
+        self.cam = cam
+        h, w = cam.height_px, cam.width_px
+        self.focal_px = (w / 2) / math.tan(math.radians(cam.fov_deg) / 2)
+        self.cy = h / 2
+        # Column c looks at yaw + offset; the left of the image is counter-clockwise.
+        self.col_offset = -np.arctan(((np.arange(w) + 0.5) - w / 2) / self.focal_px)
+        rows = np.arange(h) + 0.5
+        self.row_slope = (rows - self.cy) / self.focal_px  # tan of the depression angle
+        sky_t = np.clip(rows / self.cy, 0, 1)[:, None]
+        self.sky = SKY_TOP * (1 - sky_t) + SKY_HORIZON * sky_t
+        self.colors = np.vstack([GROUND_NEAR, HAZE, FENCE_COLOR])
+
+    def render(self, scene: Scene, x: float, y: float, z: float, yaw: float) -> np.ndarray:
+        """Image seen from (x, y, z) in metres with heading ``yaw`` in radians."""
+        image = np.empty((self.cam.height_px, self.cam.width_px, 3), np.uint8)
+        _render(
+            image,
+            float(x),
+            float(y),
+            float(z),
+            float(yaw),
+            self.col_offset,
+            self.row_slope,
+            self.sky,
+            self.colors,
+            self.focal_px,
+            self.cy,
+            self.cam.view_range_m,
+            self.cam.fog_m,
+            math.radians(self.cam.fov_deg) / 2,
+            scene.kind,
+            scene.center,
+            scene.half,
+            scene.cos_sin,
+            scene.height,
+            scene.rgb,
+            scene.area_size_m,
+        )
+        return image
+
+
+@njit(cache=True)
+def _ray_hit(kind, cx, cy, hx, hy, c, s, x, y, ux, uy):
+    """(near, far) distances along the ray from (x, y) along unit (ux, uy); inf on a miss."""
+    if kind == CIRCLE:
+        rx, ry = cx - x, cy - y
+        b = ux * rx + uy * ry
+        disc = hx * hx - (rx * rx + ry * ry - b * b)
+        if disc < 0.0:
+            return np.inf, np.inf
+        root = math.sqrt(disc)
+        if b + root <= 0.0:
+            return np.inf, np.inf
+        return b - root, b + root
+    # Rotated box: slab test in the box frame.
+    ox = (x - cx) * c + (y - cy) * s
+    oy = -(x - cx) * s + (y - cy) * c
+    dx = ux * c + uy * s
+    dy = -ux * s + uy * c
+    lo, hi = -np.inf, np.inf
+    for o, d, h in ((ox, dx, hx), (oy, dy, hy)):
+        if abs(d) < 1e-12:
+            if abs(o) > h:
+                return np.inf, np.inf
+        else:
+            t1, t2 = (-h - o) / d, (h - o) / d
+            lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
+    if lo > hi or hi <= 0.0:
+        return np.inf, np.inf
+    return lo, hi
+
+
+@njit(cache=True)
+def _cull(x, y, yaw, half_fov, view_range, kind, center, half):
+    """Indices of prisms that may be seen: within range and within the field of view."""
+    keep = np.empty(kind.shape[0], np.int64)
+    n = 0
+    for k in range(kind.shape[0]):
+        rx, ry = center[k, 0] - x, center[k, 1] - y
+        bound = half[k, 0] if kind[k] == CIRCLE else math.hypot(half[k, 0], half[k, 1])
+        dist = math.hypot(rx, ry)
+        if dist - bound >= view_range:
+            continue
+        if dist > bound:
+            bearing = abs((math.atan2(ry, rx) - yaw + math.pi) % (2 * math.pi) - math.pi)
+            if bearing >= half_fov + math.asin(min(1.0, bound / dist)):
+                continue
+        keep[n] = k
+        n += 1
+    return keep[:n]
+
+
+@njit(cache=True)
+def _fence(area, x, y, ux, uy):
+    tx = (area - x) / ux if ux > 0 else (-x / ux if ux < 0 else np.inf)
+    ty = (area - y) / uy if uy > 0 else (-y / uy if uy < 0 else np.inf)
+    return max(min(tx, ty), 1e-3)
+
+
+@njit(cache=True)
+def _render(
+    image,
+    x,
+    y,
+    z,
+    yaw,
+    col_offset,
+    row_slope,
+    sky,
+    colors,
+    focal,
+    cy,
+    view_range,
+    fog_m,
+    half_fov,
+    kind,
+    center,
+    half,
+    cos_sin,
+    height,
+    rgb,
+    area,
+):
+    n_rows, n_cols = image.shape[0], image.shape[1]
+    ground, haze, fence_rgb = colors[0], colors[1], colors[2]
+    background = np.empty((n_rows, 3))
+    for r in range(n_rows):
+        if row_slope[r] > 0:
+            g_fog = math.exp(-z / row_slope[r] / fog_m)
+            background[r] = ground * g_fog + haze * (1 - g_fog)
+        else:
+            background[r] = sky[r]
+    visible = _cull(x, y, yaw, half_fov, view_range, kind, center, half)
+    near = np.empty(visible.shape[0] + 1)
+    far = np.empty(visible.shape[0] + 1)
+    which = np.empty(visible.shape[0] + 1, np.int64)
+    for col in range(n_cols):
+        angle = yaw + col_offset[col]
+        ux, uy = math.cos(angle), math.sin(angle)
+        n = 0
+        for k in visible:  # insertion sort by near distance; K is small after culling
+            tn, tf = _ray_hit(
+                kind[k],
+                center[k, 0],
+                center[k, 1],
+                half[k, 0],
+                half[k, 1],
+                cos_sin[k, 0],
+                cos_sin[k, 1],
+                x,
+                y,
+                ux,
+                uy,
+            )
+            if tn < view_range:
+                n = _insert(near, far, which, n, max(tn, 1e-3), max(tf, 1e-3), k)
+        t_fence = _fence(area, x, y, ux, uy)
+        if t_fence < view_range:
+            n = _insert(near, far, which, n, t_fence, t_fence, -1)
+        for r in range(n_rows):
+            image[r, col] = background[r]
+        _paint_column(
+            image,
+            col,
+            n,
+            near,
+            far,
+            which,
+            z,
+            math.cos(col_offset[col]),
+            row_slope,
+            focal,
+            cy,
+            fog_m,
+            height,
+            rgb,
+            fence_rgb,
+            haze,
+        )
+
+
+@njit(cache=True)
+def _insert(near, far, which, n, tn, tf, k):
+    i = n
+    while i > 0 and near[i - 1] > tn:
+        near[i], far[i], which[i] = near[i - 1], far[i - 1], which[i - 1]
+        i -= 1
+    near[i], far[i], which[i] = tn, tf, k
+    return n + 1
+
+
+@njit(cache=True)
+def _paint_column(
+    image,
+    col,
+    n,
+    near,
+    far,
+    which,
+    z,
+    cos_col,
+    row_slope,
+    focal,
+    cy,
+    fog_m,
+    height,
+    rgb,
+    fence_rgb,
+    haze,
+):
+    n_rows = image.shape[0]
+    hidden = np.inf  # rows at or below this are covered by a nearer prism
+    for j in range(n):
+        k = which[j]
+        h = height[k] if k >= 0 else 1e6  # the fence is never overflown in the picture
+        color = rgb[k] if k >= 0 else fence_rgb
+        dn, df = near[j] * cos_col, far[j] * cos_col
+        top = cy - focal * (h - z) / (dn if h > z else df)
+        end = min(cy + focal * z / dn, hidden)
+        r0 = max(0, int(math.ceil(top - 0.5)))
+        r1 = min(n_rows, int(math.ceil(min(end, n_rows + 1.0) - 0.5)))
+        fog = math.exp(-near[j] / fog_m)
+        for r in range(r0, r1):
+            frac = (z - row_slope[r] * dn) / h
+            shade = ROOF_SHADE if frac > 1.0 + 1e-9 else 0.35 + 0.55 * max(0.0, min(1.0, frac))
+            for ch in range(3):
+                image[r, col, ch] = min(255.0, color[ch] * shade * fog + haze[ch] * (1 - fog))
+        hidden = min(hidden, top)
+        if hidden <= 0.5:
+            break
