@@ -150,7 +150,14 @@ def test_existing_log_is_never_overwritten_without_force(runner, runs_root):
     assert invoke(runner, "eval", "--episodes", "1", "method=random").exit_code == 0
     log = runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap"
     before = log.read_bytes()
+    again = invoke(runner, "eval", "--episodes", "1", "method=random")  # same evaluation: reused
+    assert again.exit_code == 0 and "already holds" in again.output
     assert_one_line_error(invoke(runner, "eval", "--episodes", "2", "method=random"), "--force")
+    log.write_bytes(before[: len(before) // 2])  # a killed evaluation
+    truncated = log.read_bytes()
+    assert_one_line_error(invoke(runner, "eval", "--episodes", "1", "method=random"), "incomplete")
+    assert log.read_bytes() == truncated
+    log.write_bytes(before)
     assert log.read_bytes() == before
     assert invoke(runner, "eval", "--episodes", "2", "method=random", "--force").exit_code == 0
     assert len(read_topics(log).records["/episode"]) == 2

@@ -253,3 +253,12 @@ def test_top_down_map_shows_obstacles_and_trajectory():
     frame = env.render()
     assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 4
+
+
+def test_altitude_limit_holds_with_zero_vertical_speed():
+    env = UAVWorldEnv(WorldParams(max_slots=40))
+    env.reset(options={"layout": scene()})
+    for _ in range(30):
+        obs, *_, info = env.step(np.array([-1.0, 1.0, 0.0], np.float32))
+    assert info["pose"]["z"] == 40.0 and obs["proprio"][5] == 0.0
+    assert all(type(v) is float for v in (*info["pose"].values(), *info["command"].values()))

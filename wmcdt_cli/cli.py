@@ -60,6 +60,8 @@ def _eval_task(cfg: DictConfig) -> None:
         result = evaluate(cfg, run_dir, progress)
     except UserError as exc:
         fail(str(exc))
+    if result.reused:
+        console.print(f"{result.log_path} already holds this evaluation; --force re-runs it")
     print_summary(Console(), f"{title} — {result.log_path}", result.episodes)
 
 

@@ -9,14 +9,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from omegaconf import DictConfig, OmegaConf
 
 from .channel import make_channel
 from .errors import UserError
 from .loop import EpisodeSpec, run_episode
 from .methods import METHODS, make_agent
-from .runlog import McapSink, RunLog
-from .runs import check_run_dir, check_writable, claim_run_dir
+from .runlog import McapSink, RunLog, read_topics
+from .runs import check_run_dir, check_writable, claim_run_dir, same_evaluation
 from .world import UAVWorldEnv, world_params_from_dict
 
 VERSIONED = (
@@ -37,6 +38,7 @@ VERSIONED = (
 class EvalResult:
     log_path: Path
     episodes: list[dict[str, Any]]
+    reused: bool = False  # the same evaluation was already complete on disk
 
 
 def eval_log_name(budget: int) -> str:
@@ -79,10 +81,25 @@ def preflight(cfg: DictConfig, run_dir: Path) -> None:
         raise UserError(f"eval.episodes={cfg.eval.episodes}; evaluate at least 1 episode")
     build_components(cfg)
     check_writable(run_dir)
-    final = run_dir / eval_log_name(int(cfg.budget))
-    if final.exists() and not cfg.force:
-        raise UserError(f"{final} exists; pass --force to replace it, or choose another --run")
     check_run_dir(run_dir, cfg, force=bool(cfg.force))
+    finished_result(cfg, run_dir)
+
+
+def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
+    """The existing log of exactly this evaluation, if complete; a different one is refused.
+
+    Re-running a finished evaluation is a no-op, so a sweep or the quickstart can be repeated;
+    ``--force`` replaces the log instead.
+    """
+    final = run_dir / eval_log_name(int(cfg.budget))
+    if cfg.force or not final.exists():
+        return None
+    log = read_topics(final, ["/episode"])
+    stored = yaml.safe_load(log.metadata.get("config", {}).get("yaml", "")) or {}
+    if log.complete and same_evaluation(stored, OmegaConf.to_container(cfg, resolve=True)):
+        return EvalResult(final, log.records["/episode"], reused=True)
+    why = "is incomplete" if not log.complete else "holds a different evaluation"
+    raise UserError(f"{final} {why}; pass --force to replace it, or choose another --run")
 
 
 def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
@@ -92,6 +109,9 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
     existing log is replaced only once the new one is complete.
     """
     preflight(cfg, run_dir)
+    done = finished_result(cfg, run_dir)
+    if done is not None:
+        return done
     world, agent, channel = build_components(cfg)
     final = run_dir / eval_log_name(int(cfg.budget))
     claim_run_dir(run_dir, cfg, force=bool(cfg.force))

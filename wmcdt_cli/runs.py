@@ -18,6 +18,13 @@ def stored_identity(cfg: dict) -> dict:
     return {k: v for k, v in cfg.items() if k not in VOLATILE_KEYS}
 
 
+def same_evaluation(old: dict, new: dict) -> bool:
+    """Whether two resolved configs describe the same evaluation (paths and flags aside)."""
+    ignore = ("force", "progress", "run_dir", "runs_root")
+    return {k: v for k, v in old.items() if k not in ignore} == {
+        k: v for k, v in new.items() if k not in ignore}
+
+
 def check_writable(path: Path) -> None:
     """The nearest existing ancestor of ``path`` must be a writable directory."""
     probe = path.absolute()

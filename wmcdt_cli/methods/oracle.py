@@ -23,14 +23,31 @@ from ..world.params import WorldParams
 from . import planner
 
 
+def slot_lag_fraction(slot_s: float, substeps: int, response_time_s: float) -> float:
+    """λ with mean_slot(x) = (1 - λ)·x_cmd + λ·x_0 for the env's lagged command tracking.
+
+    Each substep moves x by a fraction g = 1 - exp(-dt/τ) towards the command and then holds it
+    for dt, so the slot mean of x is that of x_k = x_cmd + (x_0 - x_cmd)(1 - g)^k, k = 1..n.
+    """
+    dt = slot_s / substeps
+    keep = 0.0 if response_time_s <= 0 else math.exp(-dt / response_time_s)
+    return float(sum(keep**k for k in range(1, substeps + 1)) / substeps)
+
+
+def command_for_mean(mean: float, current: float, lag_fraction: float) -> float:
+    """The held command whose lagged response averages ``mean`` over the coming slot."""
+    return (mean - lag_fraction * current) / (1.0 - lag_fraction)
+
+
 @dataclass(frozen=True)
 class OracleParams:
-    """Tunables of the oracle; the defaults give >= 95 % success on the default world."""
+    """Tunables of the oracle. With the defaults: 2000 / 2000 successes on the default world
+    (env seeds 0..1999), mean episode 17.9 slots; tests/test_oracle.py measures 100 seeds."""
 
     # 1 m resolves the narrowest useful gaps (footprints are >= 3 m across) within the time budget.
     cell_m: float = 1.0
     # Horizontal clearance beyond the UAV radius, tried in order until a path exists: the first
-    # absorbs pure-pursuit corner cutting, the later ones open narrow gaps as a last resort.
+    # absorbs corner cutting and tracking error, the later ones open narrow gaps as a last resort.
     margins_m: tuple[float, ...] = (1.5, 1.0, 0.6)
     # Altitude kept above an overflown obstacle's top (the first-order climb lags the command).
     vertical_clearance_m: float = 1.0
@@ -43,21 +60,21 @@ class OracleParams:
     # Climb-rate lag charged by the planner before the climb reaches full rate.
     climb_delay_s: float = 0.5
     # Planner tie-break: seconds of arrival one metre of path is worth. While the UAV climbs
-    # many paths arrive equally early; this picks the shortest of them, not a zigzag.
+    # many paths arrive equally early; this picks the shortest of them.
     length_weight_s_per_m: float = 0.01
-    # Path resampling and smoothing: removes the 45° zigzag of 8-connected grid paths.
+    # Sampling step of the string-pulling segment checks; well below a cell so none is skipped.
+    shortcut_sample_m: float = 0.25
+    # Spacing of the followed path's points.
     path_spacing_m: float = 0.5
-    smooth_half_window_m: float = 1.5
-    # Arc length either side over which path curvature is measured.
+    # Arc length either side over which path curvature is measured (rounds the polyline corners).
     curvature_span_m: float = 2.0
     # Fraction of the yaw-rate limit that the curvature speed cap may use (rest corrects errors).
     turn_rate_fraction: float = 0.7
     # Pure-pursuit look-ahead: base plus a speed-proportional part (steadier when fast).
     lookahead_m: float = 2.5
-    lookahead_per_mps_s: float = 0.25
-    # Yaw-rate command per radian of heading error.
-    yaw_gain_per_s: float = 2.0
-    # How fast the speed cap may rise with distance to a slow point (≈ 1/τ keeps braking feasible).
+    lookahead_per_mps_s: float = 0.5
+    # How fast the speed cap may rise with distance to a slow point: a decision holds for a
+    # 0.5 s slot and the speed lags by 0.25 s, so braking needs ~0.75 s of warning.
     brake_gain_per_s: float = 1.5
     # Arc length looked ahead for curvature caps; beyond it the UAV can always brake in time.
     brake_horizon_m: float = 15.0
@@ -98,46 +115,63 @@ class OracleAgent:
         params = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
         self.world = world
         self.params = OracleParams(**params)
+        self._lag = slot_lag_fraction(world.slot_s, world.substeps, world.response_time_s)
 
     # ---------------------------------------------------------------- planning
     def reset(self, info: dict[str, Any], seed: int) -> OracleState:
         """Plan the episode from the reset ``info`` (layout and pose); ``seed`` is unused."""
+        if "layout" not in info or "pose" not in info:
+            raise ValueError("the oracle plans from the reset info: it needs info['layout'] and "
+                             "info['pose'] (privileged state)")
         layout = Layout.from_dict(info["layout"])
         pose = info["pose"]
         return OracleState(self.plan(layout, (pose["x"], pose["y"]), pose["z"]), 0)
 
     def plan(self, layout: Layout, start_xy_m, z0_m: float) -> Plan:
-        """The path from ``start_xy_m`` at altitude ``z0_m`` to the layout's goal."""
+        """The path from ``start_xy_m`` at altitude ``z0_m`` to the layout's goal.
+
+        Margins are tried from the safest down; with no path at any margin the plan is the
+        straight line (the layout is then infeasible for this UAV, e.g. a closed ring of walls).
+        """
         w, p = self.world, self.params
         cruise = max(z0_m, min(w.z_max_m, w.z_max_m - p.cruise_below_ceiling_m))
         start = np.asarray(start_xy_m, dtype=np.float64)
         goal = np.asarray(layout.goal_xy_m, dtype=np.float64)
-        n = planner.cell_centres_m(layout.area_size_m, p.cell_m).size
-        to_cell = lambda xy: tuple(np.clip((xy / p.cell_m).astype(int), 0, n - 1))  # noqa: E731
         for margin in p.margins_m:
             height = planner.height_map_m(layout, p.cell_m, w.uav_radius_m + margin)
             t_open = planner.open_time_s(height, z0_m, cruise - p.cruise_settle_m,
                                          w.max_vertical_mps, p.climb_delay_s,
                                          p.vertical_clearance_m)
-            cells = planner.plan_cells(t_open, to_cell(start), to_cell(goal),
-                                       p.cell_m / w.max_forward_mps,
-                                       p.length_weight_s_per_m * p.cell_m)
-            if cells is not None:
-                points = (cells + 0.5) * p.cell_m
-                points[0], points[-1] = start, goal
-                height_on_path = height[cells[:, 0], cells[:, 1]]
-                need = np.where(height_on_path > 0, height_on_path + p.vertical_clearance_m, 0.0)
-                return self._profile(points, need, cruise, True)
-        return self._profile(np.stack([start, goal]), np.zeros(2), cruise, False)
+            polyline = self._polyline(t_open, start, goal)
+            if polyline is not None:
+                return self._profile(polyline, height, cruise, True)
+        return self._profile(np.stack([start, goal]), np.zeros((1, 1)), cruise, False)
 
-    def _profile(self, points_m, need_m, cruise_m: float, found: bool) -> Plan:
-        """Resample and smooth the path; attach altitude needs and curvature speed caps."""
+    def _polyline(self, t_open, start, goal) -> np.ndarray | None:
+        """Earliest-arrival grid path, string-pulled into straight legs; vertices (N, 2) m."""
         w, p = self.world, self.params
-        half = round(p.smooth_half_window_m / p.path_spacing_m)
-        path, need = planner.resample_path_m(points_m, need_m, p.path_spacing_m)
-        # Smoothing moves a point by up to the window: widen each need over it as well.
-        path, need = planner.smooth_path_m(path, half), planner.running_max(need, half)
+        n = t_open.shape[0]
+        found = planner.plan_cells(t_open, planner.cell_of(start, p.cell_m, n),
+                                   planner.cell_of(goal, p.cell_m, n),
+                                   p.cell_m / w.max_forward_mps, p.length_weight_s_per_m * p.cell_m)
+        if found is None:
+            return None
+        cells, times = found
+        points = (cells + 0.5) * p.cell_m
+        points[0], points[-1] = start, goal
+        keep = planner.shortcut_vertices(t_open, points, times, p.cell_m, p.shortcut_sample_m)
+        return points[keep]
+
+    def _profile(self, polyline_m, height_m, cruise_m: float, found: bool) -> Plan:
+        """Resample the path; attach altitude needs and curvature speed caps."""
+        w, p = self.world, self.params
+        path = planner.resample_path_m(polyline_m, p.path_spacing_m)
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        height = planner.sample_grid(height_m, path, p.cell_m)
+        # A point can land in a never-open cell that the segment checks only grazed: it is still
+        # clear horizontally by about the margin, so it must not stall the UAV.
+        need = np.where(height > 0, np.minimum(height + p.vertical_clearance_m,
+                                               cruise_m - p.cruise_settle_m), 0.0)
         kappa = planner.curvature_per_m(path, max(1, round(p.curvature_span_m / p.path_spacing_m)))
         v_curve = np.minimum(w.max_forward_mps,
                              p.turn_rate_fraction * w.max_yaw_rate_radps / np.maximum(kappa, 1e-6))
@@ -145,17 +179,26 @@ class OracleAgent:
 
     # ---------------------------------------------------------------- control
     def act(self, state: OracleState, obs: dict, info: dict[str, Any]):
-        """Pure pursuit on the planned path; returns (state, action in [-1, 1]^3, metrics)."""
-        w, p, plan = self.world, self.params, state.plan
-        pose, speed = info["pose"], max(0.0, info["command"]["v_f"])
+        """Pure pursuit on the planned path; returns (state, action in [-1, 1]^3, metrics).
+
+        Commands are chosen for their slot mean: the env tracks them with a lag, and a decision
+        is held for a whole slot, so the current rates (``info["command"]``) are compensated.
+        """
+        w, p, plan, lag = self.world, self.params, state.plan, self._lag
+        pose, now = info["pose"], info["command"]
         x, y, z, yaw = pose["x"], pose["y"], pose["z"], pose["yaw"]
+        speed = max(0.0, now["v_f"])
         index = self._progress(plan, state.index, x, y)
         look = p.lookahead_m + p.lookahead_per_mps_s * speed
         j = min(int(np.searchsorted(plan.s_m, plan.s_m[index] + look)), len(plan.s_m) - 1)
         tx, ty = plan.path_m[j]
         err = (math.atan2(ty - y, tx - x) - yaw + math.pi) % (2 * math.pi) - math.pi
-        omega = float(np.clip(p.yaw_gain_per_s * err, -w.max_yaw_rate_radps, w.max_yaw_rate_radps))
         v = min(self._turn_cap(err, look), self._path_cap(plan, index, z))
+        # Pure pursuit turns by 2·err along the arc to the target; over one slot that arc is
+        # covered in part (at least: face the target, which also turns in place when v = 0).
+        v_mean = (1.0 - lag) * v + lag * speed
+        turn = err * min(2.0, max(1.0, 2.0 * v_mean * w.slot_s / look))
+        omega = command_for_mean(turn / w.slot_s, now["w"], lag)
         v_z = (plan.cruise_m - z) / p.altitude_time_constant_s
         action = np.array([2.0 * v / w.max_forward_mps - 1.0, v_z / w.max_vertical_mps,
                            omega / w.max_yaw_rate_radps])

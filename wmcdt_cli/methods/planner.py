@@ -1,4 +1,4 @@
-"""Grid planning for the oracle: obstacle rasterisation, climb-aware earliest arrival, path profiles.
+"""Grid planning for the oracle: obstacle rasterisation, climb-aware earliest arrival, paths.
 
 Pure functions over arrays. The UAV climbs at a fixed rate from its start altitude, so an obstacle
 of height h becomes passable once the UAV is above h; a grid cell therefore "opens" at a time
@@ -26,6 +26,12 @@ _LEN = np.array([1.0] * 4 + [math.sqrt(2.0)] * 4)
 def cell_centres_m(area_size_m: float, cell_m: float) -> np.ndarray:
     """Centres (n,) of the grid cells along one axis; cell (i, j) is centred at (c[i], c[j])."""
     return (np.arange(int(math.ceil(area_size_m / cell_m))) + 0.5) * cell_m
+
+
+def cell_of(xy_m: np.ndarray, cell_m: float, n: int) -> tuple[int, int]:
+    """Index (i, j) of the grid cell containing the point ``xy_m``, clipped into the n × n grid."""
+    i, j = np.clip((np.asarray(xy_m) / cell_m).astype(np.int64), 0, n - 1)
+    return int(i), int(j)
 
 
 def height_map_m(layout: Layout, cell_m: float, inflate_m: float) -> np.ndarray:

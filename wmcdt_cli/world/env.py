@@ -193,7 +193,7 @@ class UAVWorldEnv(gym.Env):
         if self._terminated or self._truncated:
             raise RuntimeError("step() called after the episode ended; call reset() first")
         p = self.params
-        command = self.scale_action(action)
+        command = self.scale_action(action).tolist()  # Python floats: info stays JSON-plain
         dt = p.slot_s / p.substeps
         body, collision, success = self._body, False, False
         for _ in range(p.substeps):
@@ -225,12 +225,15 @@ class UAVWorldEnv(gym.Env):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
         return np.array([(a[0] + 1.0) / 2.0, a[1], a[2]]) * self._scale
 
-    def _advance(self, body: BodyState, command: np.ndarray, dt: float) -> BodyState:
+    def _advance(self, body: BodyState, command: list[float], dt: float) -> BodyState:
         g, p = self._gain, self.params
         v_f = body.v_forward_mps + (command[0] - body.v_forward_mps) * g
         v_z = body.v_vertical_mps + (command[1] - body.v_vertical_mps) * g
         w = body.yaw_rate_radps + (command[2] - body.yaw_rate_radps) * g
-        z = min(p.z_max_m, max(p.z_min_m, body.z_m + v_z * dt))
+        z = body.z_m + v_z * dt
+        if not p.z_min_m < z < p.z_max_m:
+            # The autopilot holds the altitude limit: the vertical speed there is zero.
+            z, v_z = min(p.z_max_m, max(p.z_min_m, z)), 0.0
         return replace(body, z_m=z, v_forward_mps=v_f, v_vertical_mps=v_z, yaw_rate_radps=w)
 
     # ---------------------------------------------------------------- observations
