@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -184,3 +187,26 @@ def test_python_dash_m_entry_point(tmp_path):
     result = subprocess.run([sys.executable, "-m", "wmcdt_cli", "--help"], cwd=tmp_path,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and "eval" in result.stdout
+
+
+@pytest.mark.slow
+def test_killed_eval_leaves_a_truncated_log_that_report_names(runner, runs_root, tmp_path):
+    log = runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmcdt_cli", "eval", "--episodes", "100000", "method=random"],
+        env={**os.environ, "WMCDT_RUNS_ROOT": str(runs_root)},
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 100_000):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    recovered = read_topics(log)
+    assert not recovered.complete and len(recovered.records["/episode"]) >= 5
+    result = invoke(runner, "report", str(runs_root), "--out", str(tmp_path / "rep"))
+    assert result.exit_code == 0, result.output
+    assert "truncated" in result.output and "eval-budget=96.mcap" in result.output
+    csv = (tmp_path / "rep/report.csv").read_text()
+    assert f",{len(recovered.records['/episode'])}," in csv  # the recovered episodes count
+    assert_one_line_error(invoke(runner, "eval", "--episodes", "100000", "method=random"),
+                          "incomplete")

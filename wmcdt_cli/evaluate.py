@@ -71,18 +71,22 @@ def build_components(cfg: DictConfig):
     return world, agent, channel
 
 
-def preflight(cfg: DictConfig, run_dir: Path) -> None:
-    """Every check that can fail before anything is written; raises UserError."""
+def preflight(cfg: DictConfig, run_dir: Path):
+    """Every check that can fail before anything is written; raises UserError.
+
+    Returns the built ``(world, agent, channel)``.
+    """
     if cfg.method.name not in METHODS:
         raise UserError(f"unknown method {cfg.method.name!r}; available: {', '.join(METHODS)}")
     if int(cfg.budget) < 0:
         raise UserError(f"budget={cfg.budget} is negative; give the per-slot budget in bits >= 0")
     if int(cfg.eval.episodes) < 1:
         raise UserError(f"eval.episodes={cfg.eval.episodes}; evaluate at least 1 episode")
-    build_components(cfg)
+    components = build_components(cfg)
     check_writable(run_dir)
     check_run_dir(run_dir, cfg, force=bool(cfg.force))
     finished_result(cfg, run_dir)
+    return components
 
 
 def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
@@ -105,55 +109,57 @@ def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
 def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
     """Run ``cfg.eval.episodes`` episodes into ``run_dir/eval-budget=<U>.mcap``.
 
-    ``progress`` is an optional extra log sink (the CLI's progress bar). With ``force`` an
-    existing log is replaced only once the new one is complete.
+    ``progress`` is an optional extra log sink (the CLI's progress bar). A new log is written
+    in place, so a killed evaluation leaves a truncated file that ``report`` names and still
+    reduces; with ``force`` the new log goes to a temporary file that replaces the old one only
+    once it is complete.
     """
-    preflight(cfg, run_dir)
+    world, agent, channel = preflight(cfg, run_dir)
     done = finished_result(cfg, run_dir)
     if done is not None:
         return done
-    world, agent, channel = build_components(cfg)
-    final = run_dir / eval_log_name(int(cfg.budget))
     claim_run_dir(run_dir, cfg, force=bool(cfg.force))
-    partial = final.with_name(final.name + ".partial")
-    partial.unlink(missing_ok=True)
-    metadata = {
-        "config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
-        "versions": package_versions(),
-    }
-    env = UAVWorldEnv(world)
-    slot_ns = int(round(world.slot_s * 1e9))
-    clock_state = {"slots": 0}
-    sinks = [McapSink(partial, metadata, clock=lambda: clock_state["slots"] * slot_ns)]
-    if progress is not None:
-        sinks.append(progress)
-    episodes: list[dict[str, Any]] = []
+    final = run_dir / eval_log_name(int(cfg.budget))
+    path = final.with_name(final.name + ".partial") if final.exists() else final
+    path.unlink(missing_ok=True)
+    clock = _SlotClock(world.slot_s)
+    metadata = {"config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
+                "versions": package_versions()}
+    sinks = [McapSink(path, metadata, clock=clock), *([progress] if progress else [])]
+    env, episodes = UAVWorldEnv(world), []
     with RunLog(sinks) as log:
-        counted = _SlotCounter(log, clock_state)
         for i in range(int(cfg.eval.episodes)):
             spec = EpisodeSpec(
-                episode=i,
-                env_seed=int(cfg.eval.seed_base) + i,
-                agent_seed=agent_seed(cfg.seed, i),
-                mode="eval",
-                method=agent.name,
-                budget=int(cfg.budget),
-                seed=int(cfg.seed),
-                gamma=float(cfg.gamma),
-                n_tokens=int(cfg.tokens.n),
-            )
-            episodes.append(run_episode(env, agent, channel, counted, spec, clock_state["slots"]))
-    os.replace(partial, final)
+                episode=i, env_seed=int(cfg.eval.seed_base) + i, agent_seed=agent_seed(cfg.seed, i),
+                mode="eval", method=agent.name, budget=int(cfg.budget), seed=int(cfg.seed),
+                gamma=float(cfg.gamma), n_tokens=int(cfg.tokens.n))
+            episodes.append(run_episode(env, agent, channel, clock.counting(log), spec,
+                                        clock.slots))
+    if path != final:
+        os.replace(path, final)
     return EvalResult(final, episodes)
 
 
-class _SlotCounter:
-    """Advances the simulated clock on every ``/step`` so log times are slot times."""
+class _SlotClock:
+    """Simulated time of the log: each ``/step`` advances it by one slot, so log times are
+    slot times (deterministic, and readable on Foxglove's timeline)."""
 
-    def __init__(self, log: RunLog, state: dict):
-        self.log, self.state = log, state
+    def __init__(self, slot_s: float):
+        self.slot_ns = int(round(slot_s * 1e9))
+        self.slots = 0
+
+    def __call__(self) -> int:
+        return self.slots * self.slot_ns
+
+    def counting(self, log: RunLog) -> _Counting:
+        return _Counting(log, self)
+
+
+class _Counting:
+    def __init__(self, log: RunLog, clock: _SlotClock):
+        self.log, self.clock = log, clock
 
     def write(self, topic: str, record: dict) -> None:
         if topic == "/step":
-            self.state["slots"] += 1
+            self.clock.slots += 1
         self.log.write(topic, record)
