@@ -7,6 +7,7 @@ everything to Hydra's real entry point (``launch.run_hydra``), so ``-m`` sweeps,
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -44,6 +45,11 @@ def _quote(path: Path) -> str:
     if "'" in text:
         raise UserError(f"path {text!r} contains a quote; rename it or pass run_dir=... yourself")
     return f"'{text}'"
+
+
+def _wide_console() -> Console:
+    """A console for tables: the terminal's width, or 160 columns when piped (CI logs)."""
+    return Console() if sys.stdout.isatty() else Console(width=160)
 
 
 def _eval_task(cfg: DictConfig) -> None:
@@ -135,7 +141,7 @@ def report_command(
             raise UserError(f"{paths[0]} does not exist; run `wmcdt eval` first or pass a path")
         out_dir = out or Path(cfg.out_dir)
         check_writable(out_dir)
-        result = write_report(paths, out_dir, Console())
+        result = write_report(paths, out_dir, _wide_console())
     except UserError as exc:
         fail(str(exc))
     if result.summary.height == 0:

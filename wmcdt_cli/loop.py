@@ -37,8 +37,8 @@ def run_episode(env, agent, channel, log, spec: EpisodeSpec, env_steps: int) -> 
     channel.reset(spec.env_seed)
     state = agent.reset(info, spec.agent_seed)
     silent = Reception(np.zeros(spec.n_tokens, np.int8), None, None)
-    ret = disc_ret = disc_bits = 0.0
-    bits_total, discount, t, done = 0, 1.0, 0, False
+    totals = _Totals(spec.gamma)
+    done = truncated = False
     while not done:
         state, action, metrics = agent.act(state, obs, info)
         mask = metrics.get("mask", silent.received)
@@ -47,51 +47,41 @@ def run_episode(env, agent, channel, log, spec: EpisodeSpec, env_steps: int) -> 
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         pose = info["pose"]
-        log.write(
-            "/step",
-            {
-                "episode": spec.episode,
-                "t": t,
-                "x": pose["x"],
-                "y": pose["y"],
-                "z": pose["z"],
-                "yaw": pose["yaw"],
-                "action": env.scale_action(action),
-                "reward": reward,
-                "distance": info["distance"],
-                "bits": bits,
-                "mask": mask,
-                "received": reception.received,
-                "snr_db": reception.snr_db,
-                "per": reception.per,
-                "budget": spec.budget,
-                "terminated": terminated,
-                "truncated": truncated,
-            },
-        )
-        ret += reward
-        disc_ret += discount * reward
-        bits_total += bits
-        disc_bits += discount * bits
-        discount *= spec.gamma
-        t += 1
+        log.write("/step", {
+            "episode": spec.episode, "t": totals.length, "x": pose["x"], "y": pose["y"],
+            "z": pose["z"], "yaw": pose["yaw"], "action": env.scale_action(action),
+            "reward": reward, "distance": info["distance"], "bits": bits, "mask": mask,
+            "received": reception.received, "snr_db": reception.snr_db, "per": reception.per,
+            "budget": spec.budget, "terminated": terminated, "truncated": truncated,
+        })  # fmt: skip
+        totals.add(reward, bits)
     record = {
-        "episode": spec.episode,
-        "mode": spec.mode,
-        "method": spec.method,
-        "budget": spec.budget,
-        "seed": spec.seed,
-        "env_seed": spec.env_seed,
-        "env_steps": env_steps + t,
-        "length": t,
-        "return": ret,
-        "discounted_return": disc_ret,
-        "bits": bits_total,
-        "discounted_bits": disc_bits,
-        "gamma": spec.gamma,
-        "success": bool(info["success"]),
-        "collision": bool(info["collision"]),
+        "episode": spec.episode, "mode": spec.mode, "method": spec.method,
+        "budget": spec.budget, "seed": spec.seed, "env_seed": spec.env_seed,
+        "env_steps": env_steps + totals.length, **totals.record(), "gamma": spec.gamma,
+        "success": bool(info["success"]), "collision": bool(info["collision"]),
         "truncated": bool(truncated),
-    }
+    }  # fmt: skip
     log.write("/episode", record)
     return record
+
+
+class _Totals:
+    """Running sums of an episode: Σ r_t, Σ γ^t r_t, Σ ℓ_t and Σ γ^t ℓ_t."""
+
+    def __init__(self, gamma: float):
+        self.gamma, self.discount, self.length = gamma, 1.0, 0
+        self.ret = self.disc_ret = self.disc_bits = 0.0
+        self.bits = 0
+
+    def add(self, reward: float, bits: int) -> None:
+        self.ret += reward
+        self.disc_ret += self.discount * reward
+        self.bits += bits
+        self.disc_bits += self.discount * bits
+        self.discount *= self.gamma
+        self.length += 1
+
+    def record(self) -> dict[str, float | int]:
+        return {"length": self.length, "return": self.ret, "discounted_return": self.disc_ret,
+                "bits": self.bits, "discounted_bits": self.disc_bits}

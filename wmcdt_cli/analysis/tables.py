@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
+from rich import box
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
@@ -90,10 +91,14 @@ def to_csv(summary: pl.DataFrame, path: Path) -> None:
 
 def print_rich(summary: pl.DataFrame, console: Console) -> None:
     """Print the summary as a rich table, formatted as in :func:`to_markdown`."""
-    table = Table(title="wmcdt report", caption=CI_NOTE, caption_justify="left")
-    for header, right, _ in _COLUMNS:
-        table.add_column(header, justify="right" if right else "left")
-    for row in _cells(summary):
+    # Two-line headers and a light box keep the table inside an 80-column terminal (CI logs).
+    table = Table(title="wmcdt report", caption=CI_NOTE, caption_justify="left",
+                  box=box.SIMPLE_HEAD, padding=(0, 1))
+    cells = _cells(summary)
+    for i, (header, right, _) in enumerate(_COLUMNS):
+        widest = max([len(row[i]) for row in cells] + [max(map(len, header.split()))])
+        table.add_column(header, justify="right" if right else "left", min_width=widest)
+    for row in cells:
         table.add_row(*row)
     console.print(table)
 

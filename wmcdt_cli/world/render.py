@@ -39,16 +39,23 @@ FENCE_COLOR = np.array([60.0, 60.0, 70.0])
 ROOF_SHADE = 1.05
 
 
+# Columns of Scene.geom, one row per prism.
+CX, CY, HX, HY, COS, SIN, HEIGHT = range(7)
+# Entries of FirstPersonCamera.consts.
+FOCAL, CENTER_ROW, RANGE, FOG, HALF_FOV = range(5)
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """Render-side arrays of one layout; the goal beacon is the last (circular) prism."""
+    """Render-side arrays of one layout; the goal beacon is the last (circular) prism.
+
+    ``geom`` is (K, 7): centre x, y, half sides (radius twice for circles), cos and sin of the
+    box angle, height, all in metres; ``rgb`` is (K, 3).
+    """
 
     kind: np.ndarray
-    center: np.ndarray  # (K, 2)
-    half: np.ndarray  # (K, 2)
-    cos_sin: np.ndarray  # (K, 2)
-    height: np.ndarray
-    rgb: np.ndarray  # (K, 3)
+    geom: np.ndarray
+    rgb: np.ndarray
     area_size_m: float
 
 
@@ -58,18 +65,13 @@ def build_scene(layout: Layout, cam: CameraParams) -> Scene:
     # A per-obstacle tint keeps neighbouring prisms distinguishable without encoding height.
     tint = 0.85 + 0.3 * ((np.arange(layout.n) * 0.618034) % 1.0)
     rgb = np.where(circles[:, None], CIRCLE_COLOR, BOX_COLOR) * tint[:, None]
-    beacon_r = cam.beacon_radius_m
-    return Scene(
-        kind=np.append(layout.kind, CIRCLE).astype(np.int64),
-        center=np.vstack([layout.center_m, layout.goal_xy_m[None, :]]),
-        half=np.vstack([np.column_stack([layout.half_x_m, layout.half_y_m]), [beacon_r, beacon_r]]),
-        cos_sin=np.vstack(
-            [np.column_stack([np.cos(layout.angle_rad), np.sin(layout.angle_rad)]), [1.0, 0.0]]
-        ),
-        height=np.append(layout.height_m, cam.beacon_height_m),
-        rgb=np.vstack([rgb, BEACON_COLOR]),
-        area_size_m=float(layout.area_size_m),
-    )
+    prisms = np.column_stack([layout.center_m, layout.half_x_m, layout.half_y_m,
+                              np.cos(layout.angle_rad), np.sin(layout.angle_rad), layout.height_m])
+    gx, gy = layout.goal_xy_m
+    beacon = [gx, gy, cam.beacon_radius_m, cam.beacon_radius_m, 1.0, 0.0, cam.beacon_height_m]
+    return Scene(kind=np.append(layout.kind, CIRCLE).astype(np.int64),
+                 geom=np.vstack([prisms.reshape(-1, 7), beacon]),
+                 rgb=np.vstack([rgb, BEACON_COLOR]), area_size_m=float(layout.area_size_m))
 
 
 class FirstPersonCamera:
@@ -78,52 +80,33 @@ class FirstPersonCamera:
     def __init__(self, cam: CameraParams):
         self.cam = cam
         h, w = cam.height_px, cam.width_px
-        self.focal_px = (w / 2) / math.tan(math.radians(cam.fov_deg) / 2)
-        self.cy = h / 2
+        focal = (w / 2) / math.tan(math.radians(cam.fov_deg) / 2)
+        self.consts = np.array([focal, h / 2, cam.view_range_m, cam.fog_m,
+                                math.radians(cam.fov_deg) / 2])
         # Column c looks at yaw + offset; the left of the image is counter-clockwise.
-        self.col_offset = -np.arctan(((np.arange(w) + 0.5) - w / 2) / self.focal_px)
+        self.col_offset = -np.arctan(((np.arange(w) + 0.5) - w / 2) / focal)
         rows = np.arange(h) + 0.5
-        self.row_slope = (rows - self.cy) / self.focal_px  # tan of the depression angle
-        sky_t = np.clip(rows / self.cy, 0, 1)[:, None]
+        self.row_slope = (rows - h / 2) / focal  # tan of the depression angle of each row
+        sky_t = np.clip(rows / (h / 2), 0, 1)[:, None]
         self.sky = SKY_TOP * (1 - sky_t) + SKY_HORIZON * sky_t
         self.colors = np.vstack([GROUND_NEAR, HAZE, FENCE_COLOR])
 
     def render(self, scene: Scene, x: float, y: float, z: float, yaw: float) -> np.ndarray:
         """Image seen from (x, y, z) in metres with heading ``yaw`` in radians."""
         image = np.empty((self.cam.height_px, self.cam.width_px, 3), np.uint8)
-        _render(
-            image,
-            float(x),
-            float(y),
-            float(z),
-            float(yaw),
-            self.col_offset,
-            self.row_slope,
-            self.sky,
-            self.colors,
-            self.focal_px,
-            self.cy,
-            self.cam.view_range_m,
-            self.cam.fog_m,
-            math.radians(self.cam.fov_deg) / 2,
-            scene.kind,
-            scene.center,
-            scene.half,
-            scene.cos_sin,
-            scene.height,
-            scene.rgb,
-            scene.area_size_m,
-        )
+        pose = np.array([x, y, z, yaw], dtype=np.float64)
+        _render(image, pose, self.consts, self.col_offset, self.row_slope, self.sky,
+                self.colors, scene.kind, scene.geom, scene.rgb, scene.area_size_m)
         return image
 
 
 @njit(cache=True)
-def _ray_hit(kind, cx, cy, hx, hy, c, s, x, y, ux, uy):
+def _ray_hit(kind, g, x, y, ux, uy):
     """(near, far) distances along the ray from (x, y) along unit (ux, uy); inf on a miss."""
     if kind == CIRCLE:
-        rx, ry = cx - x, cy - y
+        rx, ry = g[CX] - x, g[CY] - y
         b = ux * rx + uy * ry
-        disc = hx * hx - (rx * rx + ry * ry - b * b)
+        disc = g[HX] * g[HX] - (rx * rx + ry * ry - b * b)
         if disc < 0.0:
             return np.inf, np.inf
         root = math.sqrt(disc)
@@ -131,12 +114,13 @@ def _ray_hit(kind, cx, cy, hx, hy, c, s, x, y, ux, uy):
             return np.inf, np.inf
         return b - root, b + root
     # Rotated box: slab test in the box frame.
-    ox = (x - cx) * c + (y - cy) * s
-    oy = -(x - cx) * s + (y - cy) * c
+    c, s = g[COS], g[SIN]
+    ox = (x - g[CX]) * c + (y - g[CY]) * s
+    oy = -(x - g[CX]) * s + (y - g[CY]) * c
     dx = ux * c + uy * s
     dy = -ux * s + uy * c
     lo, hi = -np.inf, np.inf
-    for o, d, h in ((ox, dx, hx), (oy, dy, hy)):
+    for o, d, h in ((ox, dx, g[HX]), (oy, dy, g[HY])):
         if abs(d) < 1e-12:
             if abs(o) > h:
                 return np.inf, np.inf
@@ -149,19 +133,20 @@ def _ray_hit(kind, cx, cy, hx, hy, c, s, x, y, ux, uy):
 
 
 @njit(cache=True)
-def _cull(x, y, yaw, half_fov, view_range, kind, center, half):
+def _cull(pose, consts, kind, geom):
     """Indices of prisms that may be seen: within range and within the field of view."""
+    x, y, yaw = pose[0], pose[1], pose[3]
     keep = np.empty(kind.shape[0], np.int64)
     n = 0
     for k in range(kind.shape[0]):
-        rx, ry = center[k, 0] - x, center[k, 1] - y
-        bound = half[k, 0] if kind[k] == CIRCLE else math.hypot(half[k, 0], half[k, 1])
+        rx, ry = geom[k, CX] - x, geom[k, CY] - y
+        bound = geom[k, HX] if kind[k] == CIRCLE else math.hypot(geom[k, HX], geom[k, HY])
         dist = math.hypot(rx, ry)
-        if dist - bound >= view_range:
+        if dist - bound >= consts[RANGE]:
             continue
         if dist > bound:
             bearing = abs((math.atan2(ry, rx) - yaw + math.pi) % (2 * math.pi) - math.pi)
-            if bearing >= half_fov + math.asin(min(1.0, bound / dist)):
+            if bearing >= consts[HALF_FOV] + math.asin(min(1.0, bound / dist)):
                 continue
         keep[n] = k
         n += 1
@@ -170,91 +155,56 @@ def _cull(x, y, yaw, half_fov, view_range, kind, center, half):
 
 @njit(cache=True)
 def _fence(area, x, y, ux, uy):
+    """Distance along the ray to the square boundary [0, area]^2 from inside it."""
     tx = (area - x) / ux if ux > 0 else (-x / ux if ux < 0 else np.inf)
     ty = (area - y) / uy if uy > 0 else (-y / uy if uy < 0 else np.inf)
     return max(min(tx, ty), 1e-3)
 
 
 @njit(cache=True)
-def _render(
-    image,
-    x,
-    y,
-    z,
-    yaw,
-    col_offset,
-    row_slope,
-    sky,
-    colors,
-    focal,
-    cy,
-    view_range,
-    fog_m,
-    half_fov,
-    kind,
-    center,
-    half,
-    cos_sin,
-    height,
-    rgb,
-    area,
-):
-    n_rows, n_cols = image.shape[0], image.shape[1]
-    ground, haze, fence_rgb = colors[0], colors[1], colors[2]
-    background = np.empty((n_rows, 3))
-    for r in range(n_rows):
+def _background(z, row_slope, sky, colors, fog_m):
+    """Per-row colour without prisms: sky above the horizon, hazed ground below."""
+    out = np.empty((row_slope.shape[0], 3))
+    for r in range(row_slope.shape[0]):
         if row_slope[r] > 0:
             g_fog = math.exp(-z / row_slope[r] / fog_m)
-            background[r] = ground * g_fog + haze * (1 - g_fog)
+            out[r] = colors[0] * g_fog + colors[1] * (1 - g_fog)
         else:
-            background[r] = sky[r]
-    visible = _cull(x, y, yaw, half_fov, view_range, kind, center, half)
+            out[r] = sky[r]
+    return out
+
+
+@njit(cache=True)
+def _render(image, pose, consts, col_offset, row_slope, sky, colors, kind, geom, rgb, area):
+    background = _background(pose[2], row_slope, sky, colors, consts[FOG])
+    visible = _cull(pose, consts, kind, geom)
     near = np.empty(visible.shape[0] + 1)
     far = np.empty(visible.shape[0] + 1)
     which = np.empty(visible.shape[0] + 1, np.int64)
-    for col in range(n_cols):
-        angle = yaw + col_offset[col]
+    for col in range(image.shape[1]):
+        angle = pose[3] + col_offset[col]
         ux, uy = math.cos(angle), math.sin(angle)
-        n = 0
-        for k in visible:  # insertion sort by near distance; K is small after culling
-            tn, tf = _ray_hit(
-                kind[k],
-                center[k, 0],
-                center[k, 1],
-                half[k, 0],
-                half[k, 1],
-                cos_sin[k, 0],
-                cos_sin[k, 1],
-                x,
-                y,
-                ux,
-                uy,
-            )
-            if tn < view_range:
-                n = _insert(near, far, which, n, max(tn, 1e-3), max(tf, 1e-3), k)
-        t_fence = _fence(area, x, y, ux, uy)
-        if t_fence < view_range:
-            n = _insert(near, far, which, n, t_fence, t_fence, -1)
-        for r in range(n_rows):
+        n = _column_hits(visible, kind, geom, area, pose, ux, uy, consts[RANGE], near, far, which)
+        for r in range(image.shape[0]):
             image[r, col] = background[r]
-        _paint_column(
-            image,
-            col,
-            n,
-            near,
-            far,
-            which,
-            z,
-            math.cos(col_offset[col]),
-            row_slope,
-            focal,
-            cy,
-            fog_m,
-            height,
-            rgb,
-            fence_rgb,
-            haze,
-        )
+        _paint_column(image, col, n, near, far, which, pose[2], math.cos(col_offset[col]),
+                      row_slope, consts, geom, rgb, colors)
+
+
+@njit(cache=True)
+def _column_hits(visible, kind, geom, area, pose, ux, uy, view_range, near, far, which):
+    """Hits of one column's ray sorted by near distance (insertion sort: K is small after
+    culling); the fence is prism -1. Returns their count."""
+    x, y = pose[0], pose[1]
+    n = 0
+    for k in visible:
+        tn, tf = _ray_hit(kind[k], geom[k], x, y, ux, uy)
+        if tn < view_range:
+            n = _insert(near, far, which, n, max(tn, 1e-3), max(tf, 1e-3), k)
+    t_fence = _fence(area, x, y, ux, uy)
+    if t_fence < view_range:
+        n = _insert(near, far, which, n, t_fence, t_fence, -1)
+    return n
 
 
 @njit(cache=True)
@@ -268,30 +218,14 @@ def _insert(near, far, which, n, tn, tf, k):
 
 
 @njit(cache=True)
-def _paint_column(
-    image,
-    col,
-    n,
-    near,
-    far,
-    which,
-    z,
-    cos_col,
-    row_slope,
-    focal,
-    cy,
-    fog_m,
-    height,
-    rgb,
-    fence_rgb,
-    haze,
-):
-    n_rows = image.shape[0]
+def _paint_column(image, col, n, near, far, which, z, cos_col, row_slope, consts, geom, rgb,
+                  colors):
+    n_rows, focal, cy, fog_m = image.shape[0], consts[FOCAL], consts[CENTER_ROW], consts[FOG]
     hidden = np.inf  # rows at or below this are covered by a nearer prism
     for j in range(n):
         k = which[j]
-        h = height[k] if k >= 0 else 1e6  # the fence is never overflown in the picture
-        color = rgb[k] if k >= 0 else fence_rgb
+        h = geom[k, HEIGHT] if k >= 0 else 1e6  # the fence is never overflown in the picture
+        color = rgb[k] if k >= 0 else colors[2]
         dn, df = near[j] * cos_col, far[j] * cos_col
         top = cy - focal * (h - z) / (dn if h > z else df)
         end = min(cy + focal * z / dn, hidden)
@@ -302,7 +236,7 @@ def _paint_column(
             frac = (z - row_slope[r] * dn) / h
             shade = ROOF_SHADE if frac > 1.0 + 1e-9 else 0.35 + 0.55 * max(0.0, min(1.0, frac))
             for ch in range(3):
-                image[r, col, ch] = min(255.0, color[ch] * shade * fog + haze[ch] * (1 - fog))
+                image[r, col, ch] = min(255.0, color[ch] * shade * fog + colors[1, ch] * (1 - fog))
         hidden = min(hidden, top)
         if hidden <= 0.5:
             break
