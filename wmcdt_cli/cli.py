@@ -68,7 +68,9 @@ def _eval_task(cfg: DictConfig) -> None:
         fail(str(exc))
     if result.reused:
         console.print(f"{result.log_path} already holds this evaluation; --force re-runs it")
-    print_summary(Console(), f"{title} — {result.log_path}", result.episodes)
+    out = Console()
+    print_summary(out, title, result.episodes)
+    out.print(f"log: {result.log_path}", soft_wrap=True)
 
 
 @app.command("eval", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
