@@ -4,7 +4,7 @@ defaults:
   - eval_schema       # types of the top-level keys (wmcdt_cli/schema.py)
   - _self_
   - world: default
-  - channel: ideal
+  - channel: uav_fading
   - method: oracle
   - experiment: default
   - override hydra/job_logging: none

@@ -25,7 +25,7 @@ def test_every_option_of_every_group_composes_and_builds(group):
             world = world_params_from_dict(plain["world"])
             UAVWorldEnv(world).reset(seed=0)
             make_agent(plain["method"], world)
-            make_channel(plain["channel"])
+            make_channel(plain["channel"], world)
 
 
 def test_registries_match_config_groups():
@@ -49,3 +49,25 @@ def test_run_dir_layout_and_report_config():
         assert cfg.world.name == "easy" and cfg.eval.episodes == 3
         report = compose(config_name="report", overrides=["runs_root=R"])
         assert report.out_dir == "R/report"
+
+
+def test_group_defaults_equal_the_parameter_dataclasses():
+    """The YAML files are the documented defaults; the dataclasses must not drift from them."""
+    import dataclasses
+
+    from wmcdt_cli.channel.fixed_per import FixedPerParams
+    from wmcdt_cli.channel.uav_fading import UavFadingParams
+    from wmcdt_cli.world import WorldParams
+
+    def plain(value):
+        return [plain(v) for v in value] if isinstance(value, tuple | list) else value
+
+    with config_context():
+        for group, option, params in [("channel", "uav_fading", UavFadingParams()),
+                                      ("channel", "fixed_per", FixedPerParams())]:
+            cfg = OmegaConf.to_container(compose(config_name="eval",
+                                                 overrides=[f"{group}={option}"])[group])
+            cfg.pop("name")
+            assert cfg == {k: plain(v) for k, v in dataclasses.asdict(params).items()}
+        world = OmegaConf.to_container(compose(config_name="eval")["world"])
+        assert world_params_from_dict(world) == WorldParams()

@@ -12,7 +12,15 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from wmcdt_cli.runlog import SCHEMAS, McapSink, MemorySink, RunLog, read_topics, reader
+from wmcdt_cli.runlog import (
+    SCHEMA_VERSION,
+    SCHEMAS,
+    McapSink,
+    MemorySink,
+    RunLog,
+    read_topics,
+    reader,
+)
 from wmcdt_cli.runlog.schemas import NUM_TOKENS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,8 +43,10 @@ def step(episode: int, t: int) -> dict:
         "bits": np.int64(8 * int(mask.sum())),
         "mask": mask,
         "received": mask,
+        "lost": np.zeros(NUM_TOKENS, np.int8),
         "snr_db": None if t == 0 else 12.5,
         "per": None if t == 0 else 0.01,
+        "los": None if t == 0 else bool(t % 2),
         "budget": 96,
         "terminated": False,
         "truncated": np.bool_(t == 4),
@@ -97,7 +107,7 @@ def test_runlog_closes_all_sinks_even_if_one_fails():
 def test_schemas_declare_units_and_version():
     assert set(SCHEMAS) == {"/step", "/episode"}
     for schema in SCHEMAS.values():
-        assert schema["$comment"] == "wmcdt log schema v1"
+        assert schema["$comment"] == f"wmcdt log schema v{SCHEMA_VERSION}"
         assert schema["$schema"].endswith("2020-12/schema") and schema["title"]
         assert set(schema["required"]) == set(schema["properties"])
         assert all(field.get("description") for field in schema["properties"].values())

@@ -65,7 +65,7 @@ def build_components(cfg: DictConfig):
     try:
         world = world_params_from_dict(OmegaConf.to_container(cfg.world, resolve=True))
         agent = make_agent(OmegaConf.to_container(cfg.method, resolve=True), world)
-        channel = make_channel(OmegaConf.to_container(cfg.channel, resolve=True))
+        channel = make_channel(OmegaConf.to_container(cfg.channel, resolve=True), world)
     except (ValueError, TypeError) as exc:
         raise UserError(f"invalid configuration: {exc}") from exc
     return world, agent, channel
@@ -126,14 +126,14 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
     metadata = {"config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
                 "versions": package_versions()}
     sinks = [McapSink(path, metadata, clock=clock), *([progress] if progress else [])]
-    env, episodes = UAVWorldEnv(world), []
+    env, episodes = UAVWorldEnv(world, channel=channel), []
     with RunLog(sinks) as log:
         for i in range(int(cfg.eval.episodes)):
             spec = EpisodeSpec(
                 episode=i, env_seed=int(cfg.eval.seed_base) + i, agent_seed=agent_seed(cfg.seed, i),
                 mode="eval", method=agent.name, budget=int(cfg.budget), seed=int(cfg.seed),
                 gamma=float(cfg.gamma), n_tokens=int(cfg.tokens.n))
-            episodes.append(run_episode(env, agent, channel, clock.counting(log), spec,
+            episodes.append(run_episode(env, agent, clock.counting(log), spec,
                                         clock.slots))
     if path != final:
         os.replace(path, final)

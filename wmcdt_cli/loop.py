@@ -28,30 +28,35 @@ class EpisodeSpec:
     n_tokens: int
 
 
-def run_episode(env, agent, channel, log, spec: EpisodeSpec, env_steps: int) -> dict[str, Any]:
+def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str, Any]:
     """Play one episode to its end; returns the ``/episode`` record (also written to ``log``).
 
-    ``env_steps`` is the run's step counter before this episode.
+    ``env_steps`` is the run's step counter before this episode. The packet of slot t is sent
+    over ``env``'s uplink at the pose where o_t was observed, before a_t is applied; a method
+    that sends nothing still logs the link's SNR and LoS state there.
     """
     obs, info = env.reset(seed=spec.env_seed)
-    channel.reset(spec.env_seed)
     state = agent.reset(info, spec.agent_seed)
-    silent = Reception(np.zeros(spec.n_tokens, np.int8), None, None)
+    no_codes = np.zeros(spec.n_tokens, np.int64)
     totals = _Totals(spec.gamma)
     done = truncated = False
     while not done:
         state, action, metrics = agent.act(state, obs, info)
-        mask = metrics.get("mask", silent.received)
         bits = int(metrics.get("bits", 0))
-        reception = channel.transmit(mask, bits) if agent.transmits else silent
+        if agent.transmits and bits > 0:
+            reception = env.transmit(metrics["mask"], metrics.get("codes", no_codes), bits)
+        else:
+            reception = Reception.silent(spec.n_tokens, **info["link"])
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         pose = info["pose"]
         log.write("/step", {
             "episode": spec.episode, "t": totals.length, "x": pose["x"], "y": pose["y"],
             "z": pose["z"], "yaw": pose["yaw"], "action": env.scale_action(action),
-            "reward": reward, "distance": info["distance"], "bits": bits, "mask": mask,
-            "received": reception.received, "snr_db": reception.snr_db, "per": reception.per,
+            "reward": reward, "distance": info["distance"], "bits": bits,
+            "mask": metrics.get("mask", reception.received), "received": reception.received,
+            "lost": reception.lost, "snr_db": reception.snr_db, "per": reception.per,
+            "los": reception.los,
             "budget": spec.budget, "terminated": terminated, "truncated": truncated,
         })  # fmt: skip
         totals.add(reward, bits)

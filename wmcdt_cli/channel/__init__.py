@@ -1,13 +1,22 @@
 """Uplink channels (DESIGN 3.2): what a slot's semantic packet looks like at the server."""
 
-from .ideal import IdealChannel, Reception
+from .base import Channel
+from .fixed_per import FixedPerChannel
+from .ideal import IdealChannel
+from .tokens import LOSS_MODES, Reception
+from .uav_fading import UavFadingChannel, UavFadingParams
 
-CHANNELS = {"ideal": IdealChannel}
+CHANNELS = {"uav_fading": UavFadingChannel, "fixed_per": FixedPerChannel, "ideal": IdealChannel}
 
-__all__ = ["CHANNELS", "IdealChannel", "Reception", "make_channel"]
+__all__ = ["CHANNELS", "LOSS_MODES", "Channel", "FixedPerChannel", "IdealChannel", "Reception",
+           "UavFadingChannel", "UavFadingParams", "make_channel"]
 
 
-def make_channel(config: dict):
-    """The channel named by ``config["name"]``, built from the rest of its config slice."""
+def make_channel(config: dict, world=None):
+    """The channel named by ``config["name"]``, built from the rest of its config slice.
+
+    ``world`` (a ``WorldParams``) lets a geometric channel check its placement at config time.
+    """
     params = {k: v for k, v in config.items() if k != "name"}
-    return CHANNELS[config["name"]](**params)
+    cls = CHANNELS[config["name"]]
+    return cls(world=world, **params) if getattr(cls, "needs_world", False) else cls(**params)

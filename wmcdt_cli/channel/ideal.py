@@ -2,22 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass(frozen=True)
-class Reception:
-    """What the server got from one slot's packet.
-
-    ``received`` is the 0/1 mask of tokens that arrived; ``snr_db`` and ``per`` are None where the
-    channel has no such notion (nothing sent, or the ideal channel's infinite SNR).
-    """
-
-    received: np.ndarray
-    snr_db: float | None
-    per: float | None
+from .base import check_keys
+from .tokens import Reception
 
 
 class IdealChannel:
@@ -26,13 +14,25 @@ class IdealChannel:
     name = "ideal"
 
     def __init__(self, **params):
-        if params:
-            raise ValueError(f"channel 'ideal' takes no parameters, got {sorted(params)}")
+        check_keys(self.name, params, set())
 
-    def reset(self, seed: int) -> None:
-        """Start an episode; the ideal channel has no state."""
+    def reset(self, layout, seed: int, x: float, y: float, z: float) -> None:
+        """The ideal channel has no state."""
 
-    def transmit(self, mask: np.ndarray, bits: int) -> Reception:
-        """Send the tokens selected by ``mask`` in one packet of ``bits`` bits."""
+    def advance(self, x: float, y: float, z: float, speed_mps: float, dt_s: float) -> None:
+        """Nothing evolves."""
+
+    def link(self) -> tuple[None, None]:
+        return None, None
+
+    def transmit(self, mask: np.ndarray, codes: np.ndarray, bits: int) -> Reception:
         mask = np.asarray(mask, dtype=np.int8)
-        return Reception(received=mask.copy(), snr_db=None, per=0.0 if bits > 0 else None)
+        zeros = np.zeros_like(mask)
+        return Reception(mask.copy(), np.asarray(codes, np.int64).copy(), zeros, zeros, None,
+                         0.0 if bits > 0 else None, None)
+
+    def snapshot(self) -> None:
+        return None
+
+    def restore(self, snap: None) -> None:
+        """Nothing to restore."""

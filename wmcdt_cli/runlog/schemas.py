@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 STEP_TOPIC = "/step"
 EPISODE_TOPIC = "/episode"
 NUM_TOKENS = 32
@@ -86,9 +86,15 @@ STEP_SCHEMA = _object_schema(
         "distance": _number("Horizontal distance to the goal after the step, m."),
         "bits": _integer("Bits sent this slot (l_t), bit."),
         "mask": _token_flags("Tokens selected for transmission this slot, 0/1 per token."),
-        "received": _token_flags("Tokens received intact this slot, 0/1 per token."),
-        "snr_db": _nullable_number("Instantaneous link SNR, dB; null where there is no channel."),
-        "per": _nullable_number("Packet error rate, 0..1; null where there is no channel."),
+        "received": _token_flags("Tokens received this slot, 0/1 per token."),
+        "lost": _token_flags("Selected tokens erased by the channel this slot, 0/1 per token."),
+        "snr_db": _nullable_number(
+            "Link SNR at the pose where the packet is sent (block fading), dB; null where the "
+            "channel has no SNR (ideal, fixed_per)."),
+        "per": _nullable_number(
+            "Packet error probability of this slot's packet, 0..1; null when nothing was sent."),
+        "los": {"type": ["boolean", "null"],
+                "description": "Line of sight to the base station; null where not modelled."},
         "budget": _integer("Bit budget of the run, bit/slot."),
         "terminated": _boolean("The episode ended in a terminal state (goal or collision)."),
         "truncated": _boolean("The episode was cut at the time limit."),

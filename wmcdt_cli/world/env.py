@@ -40,6 +40,7 @@ class WorldSnapshot:
     truncated: bool
     rng_state: dict
     trajectory: tuple[tuple[float, float], ...]
+    channel: Any = None
 
 
 class UAVWorldEnv(gym.Env):
@@ -92,7 +93,9 @@ class UAVWorldEnv(gym.Env):
     ``params``: a ``WorldParams`` or a dict of its fields (the ``world`` config);
     ``render_mode``: ``None`` or ``"rgb_array"`` (top-down map, ``map_size_px`` pixels square);
     ``observe_image``: False leaves the image all zeros and skips the renderer (benchmarks,
-    proprio-only agents). ``reset(options=...)`` accepts ``layout`` (a Layout or its dict, for
+    proprio-only agents); ``channel``: an uplink (``wmcdt_cli.channel.make_channel``) whose
+    state follows the UAV and is part of the snapshot; ``transmit()`` sends a packet over it and
+    ``info["link"]`` holds its SNR and LoS state at the new pose. ``reset(options=...)`` accepts ``layout`` (a Layout or its dict, for
     hand-built scenes), ``start_yaw_rad`` and ``start_z_m``.
 
     ``snapshot()`` / ``restore(snapshot)`` save and reload the whole state (body, altitude,
@@ -111,6 +114,7 @@ class UAVWorldEnv(gym.Env):
         render_mode: str | None = None,
         observe_image: bool = True,
         map_size_px: int = 400,
+        channel=None,
     ):
         if isinstance(params, dict):
             params = world_params_from_dict(params)
@@ -119,6 +123,7 @@ class UAVWorldEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
+        self.channel = channel
         self.observe_image = observe_image
         self.map_size_px = map_size_px
         p, cam = self.params, self.params.camera
@@ -165,6 +170,10 @@ class UAVWorldEnv(gym.Env):
         self._load_layout(layout)
         self._body = BodyState(x0, y0, float(yaw), z0, 0.0, 0.0, 0.0)
         self.physics.place(self._body)
+        # Drawn after the layout in every case, so the worlds do not depend on the channel.
+        channel_seed = int(self.np_random.integers(2**63))
+        if self.channel is not None:
+            self.channel.reset(layout, channel_seed, x0, y0, z0)
         self._slot = 0
         self._distance = self._goal_distance(self._body)
         self._terminated = self._truncated = False
@@ -217,6 +226,9 @@ class UAVWorldEnv(gym.Env):
         self._terminated = collision or success
         self._truncated = not self._terminated and self._slot >= p.max_slots
         self._trajectory.append((body.x_m, body.y_m))
+        if self.channel is not None:
+            speed = math.hypot(body.v_forward_mps, body.v_vertical_mps)
+            self.channel.advance(body.x_m, body.y_m, body.z_m, speed, p.slot_s)
         info = self._info(success=success, collision=collision)
         return self._observation(), float(reward), self._terminated, self._truncated, info
 
@@ -271,7 +283,20 @@ class UAVWorldEnv(gym.Env):
             "distance": self._distance,
             "success": success,
             "collision": collision,
+            "link": self.link(),
         }
+
+    def link(self) -> dict[str, Any]:
+        """The uplink at the current pose: ``snr_db`` and ``los``, None without a channel."""
+        snr_db, los = self.channel.link() if self.channel is not None else (None, None)
+        return {"snr_db": snr_db, "los": los}
+
+    def transmit(self, mask, codes, bits: int):
+        """Send this slot's packet (``mask`` of selected token positions, their ``codes``,
+        ``bits`` long) over the uplink; returns the channel's ``Reception``."""
+        if self.channel is None:
+            raise RuntimeError("this world has no uplink: construct it with channel=...")
+        return self.channel.transmit(mask, codes, bits)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -310,6 +335,7 @@ class UAVWorldEnv(gym.Env):
             truncated=self._truncated,
             rng_state=copy.deepcopy(self.np_random.bit_generator.state),
             trajectory=tuple(self._trajectory),
+            channel=self.channel.snapshot() if self.channel is not None else None,
         )
 
     def restore(self, snap: WorldSnapshot) -> None:
@@ -322,6 +348,8 @@ class UAVWorldEnv(gym.Env):
         self._terminated, self._truncated = snap.terminated, snap.truncated
         self.np_random.bit_generator.state = copy.deepcopy(snap.rng_state)
         self._trajectory = list(snap.trajectory)
+        if self.channel is not None:
+            self.channel.restore(snap.channel)
 
     def observation(self) -> dict[str, np.ndarray]:
         """The observation of the current state (e.g. right after ``restore``)."""

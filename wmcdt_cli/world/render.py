@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .geometry import CX, CY, HEIGHT, HX, HY, prism_table, ray_hit
 from .layout import CIRCLE, Layout
 from .params import CameraParams
 
@@ -39,8 +40,6 @@ FENCE_COLOR = np.array([60.0, 60.0, 70.0])
 ROOF_SHADE = 1.05
 
 
-# Columns of Scene.geom, one row per prism.
-CX, CY, HX, HY, COS, SIN, HEIGHT = range(7)
 # Entries of FirstPersonCamera.consts.
 FOCAL, CENTER_ROW, RANGE, FOG, HALF_FOV = range(5)
 
@@ -49,8 +48,7 @@ FOCAL, CENTER_ROW, RANGE, FOG, HALF_FOV = range(5)
 class Scene:
     """Render-side arrays of one layout; the goal beacon is the last (circular) prism.
 
-    ``geom`` is (K, 7): centre x, y, half sides (radius twice for circles), cos and sin of the
-    box angle, height, all in metres; ``rgb`` is (K, 3).
+    ``kind`` and ``geom`` are a ``geometry.prism_table``; ``rgb`` is (K, 3).
     """
 
     kind: np.ndarray
@@ -65,12 +63,10 @@ def build_scene(layout: Layout, cam: CameraParams) -> Scene:
     # A per-obstacle tint keeps neighbouring prisms distinguishable without encoding height.
     tint = 0.85 + 0.3 * ((np.arange(layout.n) * 0.618034) % 1.0)
     rgb = np.where(circles[:, None], CIRCLE_COLOR, BOX_COLOR) * tint[:, None]
-    prisms = np.column_stack([layout.center_m, layout.half_x_m, layout.half_y_m,
-                              np.cos(layout.angle_rad), np.sin(layout.angle_rad), layout.height_m])
+    kind, prisms = prism_table(layout)
     gx, gy = layout.goal_xy_m
     beacon = [gx, gy, cam.beacon_radius_m, cam.beacon_radius_m, 1.0, 0.0, cam.beacon_height_m]
-    return Scene(kind=np.append(layout.kind, CIRCLE).astype(np.int64),
-                 geom=np.vstack([prisms.reshape(-1, 7), beacon]),
+    return Scene(kind=np.append(kind, CIRCLE), geom=np.vstack([prisms, beacon]),
                  rgb=np.vstack([rgb, BEACON_COLOR]), area_size_m=float(layout.area_size_m))
 
 
@@ -98,38 +94,6 @@ class FirstPersonCamera:
         _render(image, pose, self.consts, self.col_offset, self.row_slope, self.sky,
                 self.colors, scene.kind, scene.geom, scene.rgb, scene.area_size_m)
         return image
-
-
-@njit(cache=True)
-def _ray_hit(kind, g, x, y, ux, uy):
-    """(near, far) distances along the ray from (x, y) along unit (ux, uy); inf on a miss."""
-    if kind == CIRCLE:
-        rx, ry = g[CX] - x, g[CY] - y
-        b = ux * rx + uy * ry
-        disc = g[HX] * g[HX] - (rx * rx + ry * ry - b * b)
-        if disc < 0.0:
-            return np.inf, np.inf
-        root = math.sqrt(disc)
-        if b + root <= 0.0:
-            return np.inf, np.inf
-        return b - root, b + root
-    # Rotated box: slab test in the box frame.
-    c, s = g[COS], g[SIN]
-    ox = (x - g[CX]) * c + (y - g[CY]) * s
-    oy = -(x - g[CX]) * s + (y - g[CY]) * c
-    dx = ux * c + uy * s
-    dy = -ux * s + uy * c
-    lo, hi = -np.inf, np.inf
-    for o, d, h in ((ox, dx, g[HX]), (oy, dy, g[HY])):
-        if abs(d) < 1e-12:
-            if abs(o) > h:
-                return np.inf, np.inf
-        else:
-            t1, t2 = (-h - o) / d, (h - o) / d
-            lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
-    if lo > hi or hi <= 0.0:
-        return np.inf, np.inf
-    return lo, hi
 
 
 @njit(cache=True)
@@ -198,7 +162,7 @@ def _column_hits(visible, kind, geom, area, pose, ux, uy, view_range, near, far,
     x, y = pose[0], pose[1]
     n = 0
     for k in visible:
-        tn, tf = _ray_hit(kind[k], geom[k], x, y, ux, uy)
+        tn, tf = ray_hit(kind[k], geom[k], x, y, ux, uy)
         if tn < view_range:
             n = _insert(near, far, which, n, max(tn, 1e-3), max(tf, 1e-3), k)
     t_fence = _fence(area, x, y, ux, uy)
