@@ -56,7 +56,8 @@ class FixedPerChannel:
     def reset(self, layout, seed: int, x: float, y: float, z: float) -> None:
         self._streams = Streams(seed)
         # Start in the stationary distribution so the first slots already lose at rate `per`.
-        self._bad = self.params.model == "gilbert" and self._streams.state.random() < self.params.per
+        p = self.params
+        self._bad = p.model == "gilbert" and self._streams.state.random() < p.per
 
     def advance(self, x: float, y: float, z: float, speed_mps: float, dt_s: float) -> None:
         if self.params.model == "gilbert":

@@ -95,8 +95,9 @@ class UAVWorldEnv(gym.Env):
     ``observe_image``: False leaves the image all zeros and skips the renderer (benchmarks,
     proprio-only agents); ``channel``: an uplink (``wmcdt_cli.channel.make_channel``) whose
     state follows the UAV and is part of the snapshot; ``transmit()`` sends a packet over it and
-    ``info["link"]`` holds its SNR and LoS state at the new pose. ``reset(options=...)`` accepts ``layout`` (a Layout or its dict, for
-    hand-built scenes), ``start_yaw_rad`` and ``start_z_m``.
+    ``info["link"]`` holds its SNR and LoS state at the new pose. ``reset(options=...)``
+    accepts ``layout`` (a Layout or its dict, for hand-built scenes: they are used as given,
+    without the clear zones of sampled ones), ``start_yaw_rad`` and ``start_z_m``.
 
     ``snapshot()`` / ``restore(snapshot)`` save and reload the whole state (body, altitude,
     slot, layout, trajectory, RNG); two restores of one snapshot fed the same actions give
