@@ -135,6 +135,11 @@ def test_report_names_a_truncated_file_and_reduces_the_rest(runner, runs_root, t
         (["--run", "does/not/exist"], ["does/not/exist"]),
         (["world.z_min_m=100"], ["z_min_m"]),
         (["seed=abc"], ["seed"]),
+        (["channel.bandwidth_hz=-1"], ["bandwidth_hz"]),
+        (["channel.rician_k=-1"], ["rician_k"]),
+        (["channel.bs_xy_m=[100,100]"], ["bs_xy_m"]),
+        (["channel=fixed_per", "channel.per=1.5"], ["per"]),
+        (["channel=nope"], ["channel", "uav_fading"]),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(runner, runs_root, args, needles):
@@ -210,3 +215,28 @@ def test_killed_eval_leaves_a_truncated_log_that_report_names(runner, runs_root,
     assert f",{len(recovered.records['/episode'])}," in csv  # the recovered episodes count
     assert_one_line_error(invoke(runner, "eval", "--episodes", "100000", "method=random"),
                           "incomplete")
+
+
+def test_channel_map_writes_png_and_csv(runner, runs_root):
+    result = invoke(runner, "channel-map", "altitudes_m=[10,40]", "grid_m=10", "samples=20")
+    assert result.exit_code == 0, result.output
+    out = runs_root / "channel-map/default/seed=1000000"
+    assert (out / "channel-map.png").stat().st_size > 0
+    rows = (out / "channel-map.csv").read_text().splitlines()
+    assert rows[0] == "x_m,y_m,z_m,los,median_snr_db,mean_per"
+    assert 300 < len(rows) <= 1 + 2 * 20 * 20  # two altitudes of a 20 x 20 grid, obstacles out
+    assert "median SNR" in result.output
+
+
+def test_channel_map_bad_input(runner, runs_root):
+    assert_one_line_error(invoke(runner, "channel-map", "channel=fixed_per"), "uav_fading")
+    assert_one_line_error(invoke(runner, "channel-map", "grid_m=0"), "grid_m")
+    assert not runs_root.exists()
+
+
+def test_eval_logs_the_link_along_the_flight(runner, runs_root):
+    assert invoke(runner, "eval", "--episodes", "1", "method=oracle").exit_code == 0
+    log = read_topics(runs_root / RUN / "eval-budget=96.mcap", ["/step"])
+    steps = log.records["/step"]
+    assert all(isinstance(s["snr_db"], float) and isinstance(s["los"], bool) for s in steps)
+    assert all(s["per"] is None for s in steps)  # the oracle sends nothing

@@ -140,7 +140,7 @@ def test_sos_fourth_moment_is_the_finite_m_value():
     assert 2 - expected > 8 * sigma  # the sample tells M = 16 from Rayleigh
 
 
-@pytest.mark.parametrize(("k_db", "m"), [(None, 64)] + [(k, SOS_TERMS) for k in K_DB])
+@pytest.mark.parametrize(("k_db", "m"), [(None, 128)] + [(k, SOS_TERMS) for k in K_DB])
 def test_power_cdf_matches_closed_form(k_db, m):
     k = 0.0 if k_db is None else db_to_linear(k_db)
     power = fading_power(np.random.default_rng(202 + m), N_CDF, k, m=m)[:, 0]
@@ -155,7 +155,7 @@ def test_power_cdf_matches_closed_form(k_db, m):
 
 
 @pytest.mark.parametrize(
-    ("k_db", "x_db", "m"), [(10.0, -3.0, SOS_TERMS), (6.0, -10.0, SOS_TERMS), (None, -10.0, 64)]
+    ("k_db", "x_db", "m"), [(10.0, -3.0, SOS_TERMS), (6.0, -10.0, SOS_TERMS), (None, -10.0, 128)]
 )
 def test_notes_reference_probabilities(k_db, x_db, m):
     """K = 10 dB at -3 dB, K = 6 dB at -10 dB, Rayleigh outage at gamma = 10 dB, x = 0 dB."""
@@ -173,7 +173,7 @@ def test_rayleigh_ergodic_capacity(snr_db, expected):
     snr = db_to_linear(snr_db)
     closed = np.exp(1 / snr) * special.exp1(1 / snr) / np.log(2)
     assert closed == pytest.approx(expected, abs=1e-5)
-    power = fading_power(np.random.default_rng(404), N_CDF, 0.0)
+    power = fading_power(np.random.default_rng(404), N_CDF, 0.0, times=4)
     assert np.mean(np.log2(1 + snr * power)) == pytest.approx(closed, rel=0.01)
 
 
@@ -205,8 +205,8 @@ def ensemble_mean(x):
 def test_sos_acf_is_jakes_at_constant_speed():
     rng = np.random.default_rng(606)
     f_d = doppler_hz(10.0, 3.5e9)
-    state = draw_sos(rng, SOS_TERMS, size=4000)
-    t0 = rng.uniform(0.0, 100.0, size=(4000, 10))
+    state = draw_sos(rng, SOS_TERMS, size=6000)
+    t0 = rng.uniform(0.0, 100.0, size=(6000, 16))
     g0 = sos_gain_batch(2 * np.pi * f_d * t0, state)
     for tau in [0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3]:
         g1 = sos_gain_batch(2 * np.pi * f_d * (t0 + tau), state)

@@ -111,6 +111,41 @@ def eval_command(
     run_hydra("eval", _eval_task, [*flags, *overrides], prog="wmcdt eval")
 
 
+def _channel_map_task(cfg: DictConfig) -> None:
+    from rich.table import Table
+
+    from .channel_map import make_map, summary_rows
+
+    try:
+        result, written = make_map(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except UserError as exc:
+        fail(str(exc))
+    table = Table(title=f"uplink over world={cfg.world.name}, seed {cfg.seed}, "
+                  f"{cfg.payload_bits}-bit packets")
+    for header in ("altitude (m)", "LoS", "median SNR (dB)", "mean PER", "area at PER ≥ 20 %"):
+        table.add_column(header, justify="right")
+    for row in summary_rows(result):
+        table.add_row(*row)
+    out = _wide_console()
+    out.print(table)
+    for path in written:
+        out.print(f"wrote {path}", soft_wrap=True)
+
+
+@app.command("channel-map", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def channel_map_command(ctx: typer.Context) -> None:
+    """Heatmaps of the uplink's median SNR and mean PER over a layout ([bold]PNG + CSV[/])."""
+    from .channel_map import build
+
+    try:
+        flags, overrides = split_args(list(ctx.args))
+        for cfg in compose_checked("channel_map", overrides):
+            build(cfg)
+    except UserError as exc:
+        fail(str(exc))
+    run_hydra("channel_map", _channel_map_task, [*flags, *overrides], prog="wmcdt channel-map")
+
+
 @app.command("report", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
 def report_command(
     targets: Annotated[

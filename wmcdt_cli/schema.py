@@ -43,6 +43,19 @@ class EvalSchema:
 
 
 @dataclass
+class ChannelMapSchema:
+    seed: int = MISSING
+    altitudes_m: list[float] = field(default_factory=lambda: [10.0, 25.0, 40.0])
+    grid_m: float = 2.0
+    payload_bits: int = 96
+    samples: int = 200
+    runs_root: str = MISSING
+    out_dir: str = MISSING
+    world: Any = MISSING
+    channel: Any = MISSING
+
+
+@dataclass
 class ReportSchema:
     runs_root: str = MISSING
     out_dir: str = MISSING
@@ -52,3 +65,4 @@ def register() -> None:
     store = ConfigStore.instance()
     store.store(name="eval_schema", node=EvalSchema)
     store.store(name="report_schema", node=ReportSchema)
+    store.store(name="channel_map_schema", node=ChannelMapSchema)

@@ -260,14 +260,17 @@ def _fading_power(state, p, los, d2d, z, cos_a, sin_a, phi_i, phi_q, cos_t0, phi
     else:
         g = iid_gain(normals[2], normals[3])
     state[AR_RE], state[AR_IM] = g.real, g.imag
-    k = 0.0
-    if los:
-        model = int(p[P_KMODEL])
-        if model == 0:
-            k = p[P_K]
-        elif model == 1:
-            k = 10.0 ** (k_uma_av_db(z, 0.0) / 10.0)
-        else:
-            k = k_elevation(max(0.0, math.atan2(z - p[P_HBS], d2d)), p[P_K0], p[P_K90])
+    k = los_k_factor(p, z, d2d) if los else 0.0
     h = rician_gain(k, state[PSI], cos_t0, phi0, g)
     return h.real * h.real + h.imag * h.imag
+
+
+@njit(cache=True)
+def los_k_factor(p, z, d2d):
+    """Linear Rician K of a LoS link at height z and distance d2d, by ``k_model``."""
+    model = int(p[P_KMODEL])
+    if model == 0:
+        return p[P_K]
+    if model == 1:
+        return 10.0 ** (k_uma_av_db(z, 0.0) / 10.0)
+    return k_elevation(max(0.0, math.atan2(z - p[P_HBS], d2d)), p[P_K0], p[P_K90])

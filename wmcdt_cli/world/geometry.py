@@ -82,3 +82,12 @@ def segment_blockers(kind, geom, x0, y0, z0, x1, y1, z1):
         if lowest < geom[k, HEIGHT]:
             count += 1
     return count
+
+
+@njit(cache=True)
+def blockers_to(kind, geom, xs, ys, z, x1, y1, z1):
+    """``segment_blockers`` from each point (xs[i], ys[i], z) to (x1, y1, z1); int64 (P,)."""
+    out = np.empty(xs.shape[0], np.int64)
+    for i in range(xs.shape[0]):
+        out[i] = segment_blockers(kind, geom, xs[i], ys[i], z, x1, y1, z1)
+    return out
