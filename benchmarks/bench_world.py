@@ -1,9 +1,10 @@
-"""World step throughput on one core, with and without the first-person render.
+"""World step throughput on one core: with the uplink and the render, render only, neither.
 
     python benchmarks/bench_world.py              # 20 episodes per variant, default world
     python benchmarks/bench_world.py --episodes 5
 
-Target (DESIGN 7): >= 5,000 slots/s including the render. Episodes are flown by a fixed
+Targets: >= 5,000 slots/s for world + channel + render (DESIGN 7), and <= 20 µs per slot for
+the channel (advance the link, send one 96-bit packet). Episodes are flown by a fixed
 "circling" policy (slow forward speed, steady turn, mild climb) so that most last the full
 200 slots and reset cost does not dominate; resets are timed separately. Both variants run in
 the same process, interleaved, and the ratio is reported because this machine is shared.
@@ -19,9 +20,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from wmcdt_cli.world import UAVWorldEnv  # noqa: E402
+from wmcdt_cli.channel import make_channel  # noqa: E402
+from wmcdt_cli.world import UAVWorldEnv, WorldParams  # noqa: E402
 
 ACTION = np.array([-0.8, 0.1, 0.35], np.float32)
+MASK = np.zeros(32, np.int8)
+MASK[:12] = 1
+CODES = np.arange(32, dtype=np.int64)
 
 
 def time_episodes(env: UAVWorldEnv, seeds) -> tuple[int, float, float]:
@@ -32,6 +37,8 @@ def time_episodes(env: UAVWorldEnv, seeds) -> tuple[int, float, float]:
         t1 = time.perf_counter()
         done = False
         while not done:
+            if env.channel is not None:
+                env.transmit(MASK, CODES, 96)
             _, _, terminated, truncated, _ = env.step(ACTION)
             slots += 1
             done = terminated or truncated
@@ -44,11 +51,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
-    with_image, without = UAVWorldEnv(), UAVWorldEnv(observe_image=False)
-    time_episodes(with_image, [0])  # compile the render kernel (numba, cached) before timing
-    totals = {"render": [0, 0.0, 0.0], "no render": [0, 0.0, 0.0]}
-    for seed in range(args.episodes):  # interleaved, so both see the same machine load
-        for name, env in (("render", with_image), ("no render", without)):
+    uplink = make_channel({"name": "uav_fading"}, WorldParams())
+    envs = {"render + uplink": UAVWorldEnv(channel=uplink), "render": UAVWorldEnv(),
+            "no render": UAVWorldEnv(observe_image=False)}
+    for env in envs.values():
+        time_episodes(env, [0])  # compile the numba kernels (cached on disk) before timing
+    totals = {name: [0, 0.0, 0.0] for name in envs}
+    for seed in range(args.episodes):  # interleaved, so all see the same machine load
+        for name, env in envs.items():
             slots, step_s, reset_s = time_episodes(env, [seed])
             totals[name][0] += slots
             totals[name][1] += step_s
@@ -58,9 +68,10 @@ def main() -> None:
     for name, (slots, step_s, reset_s) in totals.items():
         print(f"| {name} | {slots} | {slots / step_s:,.0f} | {1e6 * step_s / slots:.1f} | "
               f"{1e3 * reset_s / args.episodes:.2f} |")
-    ratio = (totals["render"][1] / totals["render"][0]) / (totals["no render"][1]
-                                                           / totals["no render"][0])
-    print(f"\nrender / no-render time per slot: {ratio:.2f}x")
+    per_slot = {name: step_s / slots for name, (slots, step_s, _) in totals.items()}
+    print(f"\nrender / no-render time per slot: {per_slot['render'] / per_slot['no render']:.2f}x")
+    channel_us = 1e6 * (per_slot["render + uplink"] - per_slot["render"])
+    print(f"channel cost per slot (advance + one 96-bit packet): {channel_us:.1f} µs")
 
 
 if __name__ == "__main__":

@@ -4,11 +4,13 @@ Every statistical bound comes from the sample size: 4 sigma of the estimator (bi
 probabilities, 4/sqrt(N) for unit-variance means) or the notes' fixed tolerances, where the test
 first checks that its own standard error leaves room under that tolerance. Seeds are fixed.
 
-The Rayleigh CDF test runs the SoS at M = 64: at the default M = 16 its marginal is a sum of 16
-arcsine terms per quadrature, not Gaussian (E|g|^4 = 2 - 3/(4M), checked below), and at
-N = 1e5 that shows: the median CDF is 3.4 sigma low and the KS statistic is sqrt(N) D = 1.83
-against 1.95 for p = 1e-3 (measured with N = 4e6). The Rician cases, whose diffuse part is
-scaled by 1/(K+1), pass at M = 16.
+The Rayleigh CDF tests run the SoS at M = 128 (and the i.i.d. mode, which is exactly CN(0, 1)):
+the M-term marginal is a sum of M arcsine terms per quadrature, not Gaussian (E|g|^4 =
+2 - 3/(4M), checked below at the default M = 16), and its CDF error shrinks like 1/M. Measured
+with N = 3e6 to 4e6 and expressed on the scale of an N = 1e5 test, the worst of the quantiles
+0.01/0.1/0.5 is -3.4 sigma at M = 16, -1.2 at M = 64 and -0.3 at M = 128, with sqrt(N) * KS D
+= 1.83, 0.67 and 0.18 (p = 1e-3 needs < 1.95). The Rician cases, whose diffuse part is scaled
+by 1/(K+1), stay within 1.4 sigma and sqrt(N) D = 0.65 at M = 16, so they run at M = 16.
 """
 
 from __future__ import annotations
@@ -140,18 +142,27 @@ def test_sos_fourth_moment_is_the_finite_m_value():
     assert 2 - expected > 8 * sigma  # the sample tells M = 16 from Rayleigh
 
 
-@pytest.mark.parametrize(("k_db", "m"), [(None, 128)] + [(k, SOS_TERMS) for k in K_DB])
-def test_power_cdf_matches_closed_form(k_db, m):
-    k = 0.0 if k_db is None else db_to_linear(k_db)
-    power = fading_power(np.random.default_rng(202 + m), N_CDF, k, m=m)[:, 0]
-    quantiles = [0.01, 0.1, 0.5]
-    if k_db is None:
-        thresholds = -np.log1p(-np.array(quantiles))
+def assert_power_cdf(power, k):
+    """The power CDF at the 0.01, 0.1 and 0.5 quantiles within 4 sigma, and KS p > 1e-3."""
+    quantiles = np.array([0.01, 0.1, 0.5])
+    if k == 0:
+        thresholds = -np.log1p(-quantiles)
     else:
         thresholds = stats.ncx2.ppf(quantiles, 2, 2 * k) / (2 * (k + 1))
     for x in thresholds:
-        assert_binomial(np.mean(power < x), power_cdf(x, k), N_CDF)
+        assert_binomial(np.mean(power < x), power_cdf(x, k), power.size)
     assert stats.kstest(power, lambda x: power_cdf(x, k)).pvalue > 1e-3
+
+
+@pytest.mark.parametrize(("k_db", "m"), [(None, 128)] + [(k, SOS_TERMS) for k in K_DB])
+def test_power_cdf_matches_closed_form(k_db, m):
+    k = 0.0 if k_db is None else db_to_linear(k_db)
+    assert_power_cdf(fading_power(np.random.default_rng(202 + m), N_CDF, k, m=m)[:, 0], k)
+
+
+def test_iid_mode_is_rayleigh():
+    z = np.random.default_rng(212).standard_normal((N_CDF, 2))
+    assert_power_cdf(np.abs([iid_gain(a, b) for a, b in z]) ** 2, 0.0)
 
 
 @pytest.mark.parametrize(
