@@ -4,13 +4,15 @@ Every statistical bound comes from the sample size: 4 sigma of the estimator (bi
 probabilities, 4/sqrt(N) for unit-variance means) or the notes' fixed tolerances, where the test
 first checks that its own standard error leaves room under that tolerance. Seeds are fixed.
 
-The Rayleigh CDF tests run the SoS at M = 128 (and the i.i.d. mode, which is exactly CN(0, 1)):
-the M-term marginal is a sum of M arcsine terms per quadrature, not Gaussian (E|g|^4 =
-2 - 3/(4M), checked below at the default M = 16), and its CDF error shrinks like 1/M. Measured
-with N = 3e6 to 4e6 and expressed on the scale of an N = 1e5 test, the worst of the quantiles
-0.01/0.1/0.5 is -3.4 sigma at M = 16, -1.2 at M = 64 and -0.3 at M = 128, with sqrt(N) * KS D
-= 1.83, 0.67 and 0.18 (p = 1e-3 needs < 1.95). The Rician cases, whose diffuse part is scaled
-by 1/(K+1), stay within 1.4 sigma and sqrt(N) D = 0.65 at M = 16, so they run at M = 16.
+The CDF tests run the SoS at M = 128. The M-term marginal is a sum of M arcsine terms per
+quadrature, not Gaussian (E|g|^4 = 2 - 3/(4M), checked below at the default M = 16), and its CDF
+error shrinks like 1/M. On the scale of an N = 1e5 test (measured with N = 3e6 to 4e6), the
+worst of the 0.01/0.1/0.5 quantiles of the Rayleigh power is -3.4 sigma at M = 16, -1.2 at
+M = 64 and -0.3 at M = 128, with sqrt(N) KS D = 1.83, 0.67 and 0.18 (p = 1e-3 needs < 1.95).
+The Rician power is nearly affine in one quadrature of g, so a large K does not hide the error:
+at M = 16, sqrt(N) D has median 1.1 over 40 seeds at K = 0, 6 and 15 dB (0.83 for an exact
+generator), and 1 seed in 40 fails at K = 0 dB. Power, capacity, BPSK, ACF and level-crossing
+tests run at the default M = 16, where the error is below their resolution.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from wmcdt_cli.channel.fading import (
 )
 
 N_CDF = 100_000
+CDF_TERMS = 128  # M for the CDF tests (module docstring)
 K_DB = [0.0, 6.0, 10.0, 15.0]
 
 
@@ -105,11 +108,27 @@ def test_closed_form_reference_values():
     assert power_cdf(0.25, 4.0) == pytest.approx(rician_small_k, abs=1e-12)
 
 
+def zheng_xiao_numpy(psi, state):
+    """The SoS equation written once more in NumPy: psi (N, T), state arrays (N, M)."""
+    arg_i = psi[..., None] * state.cos_a[:, None, :] + state.phi_i[:, None, :]
+    arg_q = psi[..., None] * state.sin_a[:, None, :] + state.phi_q[:, None, :]
+    return (np.cos(arg_i).sum(-1) + 1j * np.cos(arg_q).sum(-1)) / np.sqrt(state.cos_a.shape[-1])
+
+
 def test_batch_equals_scalar_kernels():
     rng = np.random.default_rng(2)
     state = draw_sos(rng, SOS_TERMS, size=3)
     psi = rng.uniform(0.0, 1e5, size=(3, 50))
-    g = sos_gain_batch(psi, state)
+    g = zheng_xiao_numpy(psi, state)
+    assert np.array_equal(
+        sos_gain_batch(psi, state),
+        np.array(
+            [
+                sos_series(psi[i], state.cos_a[i], state.sin_a[i], state.phi_i[i], state.phi_q[i])
+                for i in range(3)
+            ]
+        ),
+    )
     h = rician_gain_batch(4.0, psi, state, g)
     for i in range(3):
         args = state.cos_a[i], state.sin_a[i], state.phi_i[i], state.phi_q[i]
@@ -154,10 +173,10 @@ def assert_power_cdf(power, k):
     assert stats.kstest(power, lambda x: power_cdf(x, k)).pvalue > 1e-3
 
 
-@pytest.mark.parametrize(("k_db", "m"), [(None, 128)] + [(k, SOS_TERMS) for k in K_DB])
-def test_power_cdf_matches_closed_form(k_db, m):
+@pytest.mark.parametrize("k_db", [None, *K_DB])
+def test_power_cdf_matches_closed_form(k_db):
     k = 0.0 if k_db is None else db_to_linear(k_db)
-    assert_power_cdf(fading_power(np.random.default_rng(202 + m), N_CDF, k, m=m)[:, 0], k)
+    assert_power_cdf(fading_power(np.random.default_rng(202), N_CDF, k, m=CDF_TERMS)[:, 0], k)
 
 
 def test_iid_mode_is_rayleigh():
@@ -165,14 +184,12 @@ def test_iid_mode_is_rayleigh():
     assert_power_cdf(np.abs([iid_gain(a, b) for a, b in z]) ** 2, 0.0)
 
 
-@pytest.mark.parametrize(
-    ("k_db", "x_db", "m"), [(10.0, -3.0, SOS_TERMS), (6.0, -10.0, SOS_TERMS), (None, -10.0, 128)]
-)
-def test_notes_reference_probabilities(k_db, x_db, m):
+@pytest.mark.parametrize(("k_db", "x_db"), [(10.0, -3.0), (6.0, -10.0), (None, -10.0)])
+def test_notes_reference_probabilities(k_db, x_db):
     """K = 10 dB at -3 dB, K = 6 dB at -10 dB, Rayleigh outage at gamma = 10 dB, x = 0 dB."""
     k = 0.0 if k_db is None else db_to_linear(k_db)
     expected = {10.0: 0.099850, 6.0: 0.016465, None: 0.095163}[k_db]
-    power = fading_power(np.random.default_rng(303), N_CDF, k, m=m)[:, 0]
+    power = fading_power(np.random.default_rng(303), N_CDF, k, m=CDF_TERMS)[:, 0]
     assert_binomial(np.mean(power < db_to_linear(x_db)), expected, N_CDF)
 
 

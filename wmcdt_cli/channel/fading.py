@@ -15,7 +15,7 @@ kernels that take every random number as an argument, so the episode's ``np.rand
 stays with the caller and a snapshot is (SosState, psi, previous AR(1) gain, RNG state).
 The kernels have no default arguments: numba's dispatcher takes ~17 us, not ~0.2 us, to
 call one from Python with an argument left out. Each ``*_batch`` function is the NumPy form
-of the scalar kernel above it, for tests and offline analysis over many realisations.
+of the kernels for many realisations at once, for tests and offline analysis.
 """
 
 from __future__ import annotations
@@ -181,15 +181,21 @@ def sos_series(psi, cos_a, sin_a, phi_i, phi_q) -> np.ndarray:
 
 def sos_gain_batch(psi: np.ndarray, state: SosState) -> np.ndarray:
     """sos_gain for N realisations at once: state arrays (N, M), psi (N, T) -> g (N, T)."""
-    m = state.cos_a.shape[-1]
-    psi = np.asarray(psi, dtype=float)[..., None]
-    re = np.cos(psi * state.cos_a[:, None, :] + state.phi_i[:, None, :]).sum(-1)
-    im = np.cos(psi * state.sin_a[:, None, :] + state.phi_q[:, None, :]).sum(-1)
-    return (re + 1j * im) / np.sqrt(m)
+    psi = np.ascontiguousarray(psi, dtype=np.float64)
+    return _sos_rows(psi, state.cos_a, state.sin_a, state.phi_i, state.phi_q)
+
+
+@njit(cache=True)
+def _sos_rows(psi, cos_a, sin_a, phi_i, phi_q):
+    # a compiled loop: NumPy's (N, T, M) temporaries cost ~10x more at N = 1e5
+    out = np.empty(psi.shape, dtype=np.complex128)
+    for i in range(psi.shape[0]):
+        out[i] = sos_series(psi[i], cos_a[i], sin_a[i], phi_i[i], phi_q[i])
+    return out
 
 
 def rician_gain_batch(k_linear, psi: np.ndarray, state: SosState, g: np.ndarray) -> np.ndarray:
-    """rician_gain for N realisations: psi and g (N, T), LoS fields of ``state`` (N,)."""
+    """rician_gain in NumPy for N realisations: psi and g (N, T), LoS fields of ``state`` (N,)."""
     los = psi * state.los_cos_theta0[:, None] + state.los_phi0[:, None]
     a = np.sqrt(k_linear / (k_linear + 1.0))
     return a * np.exp(1j * los) + np.sqrt(1.0 / (k_linear + 1.0)) * g
