@@ -52,6 +52,7 @@ def step_records(length: int, rng: np.random.Generator) -> list[dict]:
                 "mask": mask,
                 "received": received,
                 "lost": mask - received,
+                "codes": rng.integers(0, 256, NUM_TOKENS) * mask,
                 "snr_db": np.float64(rng.normal(12, 4)),
                 "per": np.float64(rng.uniform(0, 0.1)),
                 "los": bool(rng.random() < 0.5),

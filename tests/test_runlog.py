@@ -44,6 +44,7 @@ def step(episode: int, t: int) -> dict:
         "mask": mask,
         "received": mask,
         "lost": np.zeros(NUM_TOKENS, np.int8),
+        "codes": np.zeros(NUM_TOKENS, np.int64),
         "snr_db": None if t == 0 else 12.5,
         "per": None if t == 0 else 0.01,
         "los": None if t == 0 else bool(t % 2),

@@ -41,12 +41,13 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str,
     totals = _Totals(spec.gamma)
     done = truncated = False
     while not done:
-        state, action, metrics = agent.act(state, obs, info)
-        bits = int(metrics.get("bits", 0))
-        if agent.transmits and bits > 0:
-            reception = env.transmit(metrics["mask"], metrics.get("codes", no_codes), bits)
+        state, packet = agent.packet(state, obs)
+        if packet is not None and packet.bits > 0:
+            reception = env.transmit(packet.mask, packet.codes, packet.bits)
         else:
             reception = Reception.silent(spec.n_tokens, **info["link"])
+        state, action, _ = agent.act(state, obs, info, reception if packet is not None else None)
+        bits = packet.bits if packet is not None else 0
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         pose = info["pose"]
@@ -54,7 +55,9 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str,
             "episode": spec.episode, "t": totals.length, "x": pose["x"], "y": pose["y"],
             "z": pose["z"], "yaw": pose["yaw"], "action": env.scale_action(action),
             "reward": reward, "distance": info["distance"], "bits": bits,
-            "mask": metrics.get("mask", reception.received), "received": reception.received,
+            "mask": packet.mask if packet is not None else reception.received,
+            "codes": np.where(packet.mask, packet.codes, 0) if packet is not None else no_codes,
+            "received": reception.received,
             "lost": reception.lost, "snr_db": reception.snr_db, "per": reception.per,
             "los": reception.los,
             "budget": spec.budget, "terminated": terminated, "truncated": truncated,

@@ -2,19 +2,33 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
 
+@dataclass(frozen=True)
+class Packet:
+    """One slot's semantic packet: the 0/1 ``mask`` of token positions sent, the 8-bit
+    ``codes`` of all N candidates (only the masked ones travel) and its length in ``bits``."""
+
+    mask: np.ndarray
+    codes: np.ndarray
+    bits: int
+
+
 class Agent(Protocol):
-    """What the episode loop needs from a method.
+    """What the episode loop needs from a method, split at the uplink.
 
     ``reset(info, seed)`` starts an episode from the env's reset ``info`` and returns the agent's
-    explicit state; ``act(state, obs, info)`` returns ``(state, action, metrics)`` with the action
-    in the env's normalised [-1, 1]^3 space. ``info`` carries the true pose and, at reset, the
-    obstacle layout: only privileged reference methods (``oracle``) may read it.
-    ``transmits`` tells whether the method sends semantic tokens over the uplink.
+    explicit state. Agent side: ``packet(state, obs) -> (state, Packet | None)`` encodes and
+    selects what to send (None: nothing). Server side: ``act(state, obs, info, reception) ->
+    (state, action, metrics)`` with ``reception`` what the channel delivered (None when nothing
+    was sent) and the action in the env's normalised [-1, 1]^3 space. A learned controller must
+    read only ``reception``; ``obs`` and ``info`` (true pose and, at reset, the obstacle layout)
+    are for privileged reference methods (``oracle``) and for training. ``transmits`` tells
+    whether the method sends semantic tokens.
     """
 
     name: str
@@ -23,8 +37,12 @@ class Agent(Protocol):
     def reset(self, info: dict[str, Any], seed: int) -> Any:
         raise NotImplementedError("reset(info, seed) -> state")
 
-    def act(self, state: Any, obs: dict, info: dict[str, Any]) -> tuple[Any, np.ndarray, dict]:
-        raise NotImplementedError("act(state, obs, info) -> (state, action, metrics)")
+    def packet(self, state: Any, obs: dict) -> tuple[Any, Packet | None]:
+        raise NotImplementedError("packet(state, obs) -> (state, Packet | None)")
+
+    def act(self, state: Any, obs: dict, info: dict[str, Any],
+            reception: Any = None) -> tuple[Any, np.ndarray, dict]:
+        raise NotImplementedError("act(state, obs, info, reception) -> (state, action, metrics)")
 
 
 class RandomAgent:
@@ -40,5 +58,8 @@ class RandomAgent:
     def reset(self, info: dict[str, Any], seed: int) -> np.random.Generator:
         return np.random.default_rng([seed, 0x5EED])
 
-    def act(self, state: np.random.Generator, obs: dict, info: dict[str, Any]):
+    def packet(self, state: np.random.Generator, obs: dict):
+        return state, None
+
+    def act(self, state: np.random.Generator, obs: dict, info: dict[str, Any], reception=None):
         return state, state.uniform(-1.0, 1.0, size=3).astype(np.float32), {}

@@ -178,7 +178,11 @@ class OracleAgent:
         return Plan(path, s, need, v_curve, cruise_m, found)
 
     # ---------------------------------------------------------------- control
-    def act(self, state: OracleState, obs: dict, info: dict[str, Any]):
+    def packet(self, state: OracleState, obs: dict):
+        """The oracle reads the true state: it sends nothing."""
+        return state, None
+
+    def act(self, state: OracleState, obs: dict, info: dict[str, Any], reception=None):
         """Pure pursuit on the planned path; returns (state, action in [-1, 1]^3, metrics).
 
         Commands are chosen for their slot mean: the env tracks them with a lag, and a decision

@@ -86,6 +86,8 @@ STEP_SCHEMA = _object_schema(
         "distance": _number("Horizontal distance to the goal after the step, m."),
         "bits": _integer("Bits sent this slot (l_t), bit."),
         "mask": _token_flags("Tokens selected for transmission this slot, 0/1 per token."),
+        "codes": {"type": "array", "items": {"type": "integer", "minimum": 0},
+                  "description": "Codebook index of each selected token (0 where not selected)."},
         "received": _token_flags("Tokens received this slot, 0/1 per token."),
         "lost": _token_flags("Selected tokens erased by the channel this slot, 0/1 per token."),
         "snr_db": _nullable_number(
