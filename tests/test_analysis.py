@@ -107,7 +107,7 @@ def test_summary_matches_hand_arithmetic(hand_logs):
 def test_markdown_formats_rates_ci_and_significant_digits(hand_logs):
     markdown = to_markdown(summarise(load_episodes(find_logs([hand_logs]))[0]))
     lines = markdown.splitlines()
-    assert lines[1].startswith("| --- | ---: |")
+    assert lines[1].startswith("| --- | --- | ---: |")  # method, selector, budget
     budget_32, budget_96 = lines[2], lines[3]
     assert "| 100.0 | 0.0 | 3.00 | 4.00 | 0.750 |" in budget_32  # one seed: no "±"
     expected_success = f"{75.0:.1f} ± {100 * T_975_DF1 * 0.25:.1f}"  # 75.0 ± 317.7

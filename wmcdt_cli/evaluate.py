@@ -131,7 +131,8 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
         for i in range(int(cfg.eval.episodes)):
             spec = EpisodeSpec(
                 episode=i, env_seed=int(cfg.eval.seed_base) + i, agent_seed=agent_seed(cfg.seed, i),
-                mode="eval", method=agent.name, budget=int(cfg.budget), seed=int(cfg.seed),
+                mode="eval", method=agent.name, selector=agent.selector_name,
+                budget=int(cfg.budget), seed=int(cfg.seed),
                 gamma=float(cfg.gamma), n_tokens=int(cfg.tokens.n))
             episodes.append(run_episode(env, agent, clock.counting(log), spec,
                                         clock.slots))

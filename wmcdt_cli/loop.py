@@ -22,6 +22,7 @@ class EpisodeSpec:
     agent_seed: int
     mode: str
     method: str
+    selector: str
     budget: int
     seed: int
     gamma: float
@@ -65,6 +66,7 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str,
         totals.add(reward, bits)
     record = {
         "episode": spec.episode, "mode": spec.mode, "method": spec.method,
+        "selector": spec.selector,
         "budget": spec.budget, "seed": spec.seed, "env_seed": spec.env_seed,
         "env_steps": env_steps + totals.length, **totals.record(), "gamma": spec.gamma,
         "success": bool(info["success"]), "collision": bool(info["collision"]),

@@ -49,9 +49,10 @@ def return_per_kbit(discounted_return: ArrayLike, discounted_bits: ArrayLike) ->
     return float(r.mean()) / mean_kbit
 
 
-GROUP_COLUMNS = ("method", "budget", "mode")
+GROUP_COLUMNS = ("method", "selector", "budget", "mode")
 SUMMARY_SCHEMA: dict[str, pl.DataType] = {
     "method": pl.String(),
+    "selector": pl.String(),
     "budget": pl.Int64(),
     "mode": pl.String(),
     "episodes": pl.Int64(),
@@ -78,10 +79,11 @@ def summarise(episodes: pl.DataFrame, level: float = 0.95) -> pl.DataFrame:
     """
     rows = [
         _summary_row(key, group, level)
-        for key, group in episodes.group_by(list(GROUP_COLUMNS), maintain_order=True)
+        for key, group in episodes.with_columns(pl.col("selector").fill_null("none"))
+        .group_by(list(GROUP_COLUMNS), maintain_order=True)
     ]
     summary = pl.DataFrame(rows, schema=SUMMARY_SCHEMA, orient="row")
-    return summary.sort(["mode", "method", "budget"])
+    return summary.sort(["mode", "method", "selector", "budget"])
 
 
 def _summary_row(key: tuple, group: pl.DataFrame, level: float) -> tuple:

@@ -47,6 +47,7 @@ def _significant(value: float, ci: float = math.nan, digits: int = 3) -> str:
 # (header, right-aligned, row -> cell text), in display order.
 _COLUMNS: list[tuple[str, bool, Callable[[dict], str]]] = [
     ("method", False, lambda row: str(row["method"])),
+    ("selector", False, lambda row: _selector_label(row["selector"])),
     ("budget (bit/slot)", True, lambda row: str(row["budget"])),
     ("mode", False, lambda row: str(row["mode"])),
     ("episodes", True, lambda row: str(row["episodes"])),
@@ -65,6 +66,11 @@ _COLUMNS: list[tuple[str, bool, Callable[[dict], str]]] = [
         lambda row: _significant(row["return_per_kbit"], row["return_per_kbit_ci"]),
     ),
 ]
+
+
+def _selector_label(selector) -> str:
+    # `all` sends every token whatever the budget: its rows are diagnostics, not comparisons.
+    return "all (ignores budget)" if selector == "all" else str(selector)
 
 
 def _cells(summary: pl.DataFrame) -> list[list[str]]:

@@ -28,11 +28,12 @@ class Agent(Protocol):
     was sent) and the action in the env's normalised [-1, 1]^3 space. A learned controller must
     read only ``reception``; ``obs`` and ``info`` (true pose and, at reset, the obstacle layout)
     are for privileged reference methods (``oracle``) and for training. ``transmits`` tells
-    whether the method sends semantic tokens.
+    whether the method sends semantic tokens, ``selector_name`` which selector picks them.
     """
 
     name: str
     transmits: bool
+    selector_name: str  # "none" for methods that send nothing
 
     def reset(self, info: dict[str, Any], seed: int) -> Any:
         raise NotImplementedError("reset(info, seed) -> state")
@@ -50,6 +51,7 @@ class RandomAgent:
 
     name = "random"
     transmits = False
+    selector_name = "none"
 
     def __init__(self, world=None, **params: Any):
         if params:

@@ -106,6 +106,7 @@ class OracleAgent:
 
     name = "oracle"
     transmits = False
+    selector_name = "none"
 
     def __init__(self, world: WorldParams, **params: Any):
         known = {f.name for f in dataclasses.fields(OracleParams)}

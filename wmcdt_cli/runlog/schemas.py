@@ -114,6 +114,9 @@ EPISODE_SCHEMA = _object_schema(
             "description": "Whether the episode was collected for training or evaluation.",
         },
         "method": {"type": "string", "description": "Method name, as in the config."},
+        "selector": {"type": "string", "description": (
+            "Token selector of the method ('none' for methods that send nothing); 'all' sends "
+            "every token and ignores the budget (diagnostics only).")},
         "budget": _integer("Bit budget of the run, bit/slot."),
         "seed": _integer("Run seed (agent, training); the unit of the confidence intervals."),
         "env_seed": _integer("Seed passed to env.reset for this episode."),
