@@ -11,8 +11,9 @@ worst of the 0.01/0.1/0.5 quantiles of the Rayleigh power is -3.4 sigma at M = 1
 M = 64 and -0.3 at M = 128, with sqrt(N) KS D = 1.83, 0.67 and 0.18 (p = 1e-3 needs < 1.95).
 The Rician power is nearly affine in one quadrature of g, so a large K does not hide the error:
 at M = 16, sqrt(N) D has median 1.1 over 40 seeds at K = 0, 6 and 15 dB (0.83 for an exact
-generator), and 1 seed in 40 fails at K = 0 dB. Power, capacity, BPSK, ACF and level-crossing
-tests run at the default M = 16, where the error is below their resolution.
+generator), and 3 seeds in 51 failed KS at K = 0 dB. Power, capacity, BPSK, ACF and
+level-crossing tests run at the default M = 16, where the finite-M error stays well inside their
+bounds (capacity +0.4 % against 1 %, BPSK about -1 sigma).
 """
 
 from __future__ import annotations
@@ -119,26 +120,16 @@ def test_batch_equals_scalar_kernels():
     rng = np.random.default_rng(2)
     state = draw_sos(rng, SOS_TERMS, size=3)
     psi = rng.uniform(0.0, 1e5, size=(3, 50))
-    g = zheng_xiao_numpy(psi, state)
-    assert np.array_equal(
-        sos_gain_batch(psi, state),
-        np.array(
-            [
-                sos_series(psi[i], state.cos_a[i], state.sin_a[i], state.phi_i[i], state.phi_q[i])
-                for i in range(3)
-            ]
-        ),
-    )
+    g = sos_gain_batch(psi, state)
     h = rician_gain_batch(4.0, psi, state, g)
+    np.testing.assert_allclose(g, zheng_xiao_numpy(psi, state), rtol=0, atol=1e-9)
     for i in range(3):
         args = state.cos_a[i], state.sin_a[i], state.phi_i[i], state.phi_q[i]
-        loop = sos_series(psi[i], *args)
         single = np.array([sos_gain(p, *args) for p in psi[i]])
-        assert np.array_equal(loop, single)  # njit loop and Python calls: one compiled kernel
-        np.testing.assert_allclose(loop, g[i], rtol=0, atol=1e-9)
+        assert np.array_equal(g[i], single)  # compiled loop and Python calls: bit for bit
         lo = state.los_cos_theta0[i], state.los_phi0[i]
-        ric = [rician_gain(4.0, p, *lo, gg) for p, gg in zip(psi[i], loop, strict=True)]
-        np.testing.assert_allclose(ric, h[i], rtol=0, atol=1e-9)
+        ric = [rician_gain(4.0, p, *lo, gg) for p, gg in zip(psi[i], g[i], strict=True)]
+        np.testing.assert_allclose(ric, h[i], rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------- 1. power, 2. CDF

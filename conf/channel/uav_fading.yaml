@@ -18,7 +18,7 @@ crc_bits: 16
 coding_gap_db: 1.0             # practical code vs the normal approximation
 shadowing: true
 fading: sos                    # sos (Jakes, sum of sinusoids) | ar1 | iid | none
-sos_terms: 16
+sos_terms: 64                  # 16 (Zheng-Xiao) under-samples deep fades: docs/channel.md
 k_model: constant              # constant | uma_av (TR 36.777 Alt 2 mean) | elevation
 rician_k: 31.62                # linear LoS K-factor for k_model=constant (15 dB, TR 36.777 Alt 3)
 k0: 1.0                        # k_model=elevation: linear K at 0 rad elevation (Azari et al.)

@@ -83,7 +83,7 @@ class UavFadingParams:
     coding_gap_db: float = 1.0
     shadowing: bool = True
     fading: str = "sos"
-    sos_terms: int = 16
+    sos_terms: int = 64
     k_model: str = "constant"
     rician_k: float = 31.62
     k0: float = 1.0

@@ -1,0 +1,165 @@
+"""The semantic encoder f_ω with its TD head d_ω, value head Ω_χ and optional decoder (Sec. IV-C).
+
+Agent side: image (B, H, W, 3) uint8 and proprio (B, 7) → z_e (B, N, D) → 8-bit codes (B, N).
+Server side: ``server_tokens(codes, mask)`` = e_{k_n} + p_n for the received positions n, where
+p_n is a learned position embedding. Positions are not quantised because the packet carries them
+(the server knows which slot n every code fills); the codes carry only *what* is in a patch.
+
+Token n covers grid cell (row, col) = divmod(n, grid_cols) of the image, row 0 at the top.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .params import EncoderParams
+from .quantizer import Quantized, VectorQuantizer, nearest_codes
+
+
+def space_to_depth(x: Tensor, k: int) -> Tensor:
+    """(B, H, W, C) → (B, H/k, W/k, k·k·C), each k × k cell flattened as (row, col, channel).
+
+    A Linear layer on the result is exactly a Conv2d with kernel = stride = k; at batch 1 it costs
+    about half of ``nn.Conv2d`` on CPU, which is what keeps agent-side encoding under 0.2 ms.
+    """
+    b, h, w, c = x.shape
+    x = x.reshape(b, h // k, k, w // k, k, c).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h // k, w // k, k * k * c)
+
+
+def depth_to_space(x: Tensor, k: int, channels: int) -> Tensor:
+    """Inverse of ``space_to_depth``: (B, h, w, k·k·C) → (B, h·k, w·k, C)."""
+    b, h, w, _ = x.shape
+    x = x.reshape(b, h, w, k, k, channels).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h * k, w * k, channels)
+
+
+def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(n_in, hidden),
+        nn.ELU(),
+        nn.Linear(hidden, hidden),
+        nn.ELU(),
+        nn.Linear(hidden, n_out),
+    )
+
+
+class SemanticEncoder(nn.Module):
+    """f_ω (patch CNN + proprio FiLM + LayerNorm), the VQ codebook, and the training heads.
+
+    f_ω: each CNN stage is a non-overlapping convolution + ELU; the last feature map is the
+    grid_rows × grid_cols token grid, projected to D. The proprio vector (scaled by
+    ``proprio_scale``) modulates every token by FiLM, z ← z·(1 + γ(p)) + β(p), so that GPS/IMU
+    information reaches the server, which never sees the proprio vector itself. A LayerNorm
+    without affine parameters bounds each token: zero mean, norm √D (= 8).
+
+    Heads, trained only in centralised training: ``predict_next`` = d_ω(z_t, a_t), an MLP over the
+    flattened quantised tokens (and the action, unless ``no_action_cond``); ``value`` = Ω_χ(z_t),
+    a per-token MLP over z_n + p_n, mean-pooled, then an MLP to a scalar (permutation-invariant
+    like the server's set encoder, and it is what trains the position embedding); ``reconstruct``
+    (``reconstruction`` variant only) decodes each token back to its own image patch.
+    """
+
+    def __init__(self, params: EncoderParams | None = None):
+        super().__init__()
+        p = self.params = params or EncoderParams()
+        n, d, hidden = p.num_tokens, p.token_dim, p.hidden_dim
+        stages, c_in = [], 3
+        for c_out, k in zip(p.cnn_channels, p.cnn_patch_sizes, strict=True):
+            stages.append(nn.Linear(k * k * c_in, c_out))
+            c_in = c_out
+        self.stages = nn.ModuleList(stages)
+        self.token_proj = nn.Linear(c_in, d)
+        self.film = nn.Sequential(
+            nn.Linear(p.proprio_dim, hidden), nn.ELU(), nn.Linear(hidden, 2 * d)
+        )
+        self.register_buffer("proprio_scale", torch.tensor(p.proprio_scale, dtype=torch.float32))
+        # N(0, 1) entries: a position vector is as long as a token, so positions stay separable.
+        self.position_embedding = nn.Parameter(torch.randn(n, d))
+        self.quantizer = VectorQuantizer(
+            p.codebook_size, d, p.ema_decay, p.ema_epsilon, p.dead_code_fraction
+        )
+        action_in = 0 if p.variant == "no_action_cond" else p.action_dim
+        self.td_head = _mlp(n * d + action_in, hidden, n * d)
+        self.value_token = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
+        self.value_out = nn.Sequential(nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+        patch = p.image_height_px // p.grid_rows
+        self.decoder = _mlp(d, hidden, patch * patch * 3) if p.variant == "reconstruction" else None
+        if not p.trainable:
+            self.requires_grad_(False)
+
+    @property
+    def trainable(self) -> bool:
+        return self.params.trainable
+
+    @property
+    def codebook(self) -> Tensor:
+        """The K × D codebook e_k (a buffer shared by agent and server)."""
+        return self.quantizer.codebook
+
+    # ---- agent side ---------------------------------------------------------------------------
+
+    def encode(self, image: Tensor, proprio: Tensor) -> Tensor:
+        """z_e = f_ω(o_t) (paper eq. for z_t): (B, H, W, 3) uint8, (B, P) → (B, N, D), bounded."""
+        p = self.params
+        x = image.to(torch.float32) / 255.0
+        for stage, k in zip(self.stages, p.cnn_patch_sizes, strict=True):
+            x = F.elu(stage(space_to_depth(x, k)))
+        x = self.token_proj(x.reshape(x.shape[0], p.num_tokens, -1))
+        gamma, beta = self.film(proprio / self.proprio_scale).unsqueeze(1).chunk(2, dim=-1)
+        return F.layer_norm(torch.addcmul(beta, x, 1 + gamma), (p.token_dim,))
+
+    def forward(
+        self, image: Tensor, proprio: Tensor, generator: torch.Generator | None = None
+    ) -> Quantized:
+        """Encode and quantise; in train mode the codebook's EMA statistics move too."""
+        return self.quantizer(self.encode(image, proprio), generator)
+
+    def agent_tokens(self, image: Tensor, proprio: Tensor) -> tuple[Tensor, Tensor]:
+        """What the physical agent computes each slot: (codes (B, N) int64, e_codes (B, N, D)).
+
+        No commitment term, EMA or straight-through bookkeeping; call under ``inference_mode``.
+        """
+        codes = nearest_codes(self.encode(image, proprio), self.quantizer.codebook)
+        return codes, self.quantizer.codebook[codes]
+
+    # ---- server side --------------------------------------------------------------------------
+
+    def tokens(self, z_q: Tensor) -> Tensor:
+        """Quantised tokens with their positions, z_q + p_n: (B, N, D) → (B, N, D)."""
+        return z_q + self.position_embedding
+
+    def server_tokens(self, codes: Tensor, received: Tensor) -> Tensor:
+        """e_{k_n} + p_n at received positions, zeros elsewhere: (B, N) codes, (B, N) bool mask.
+
+        Codes at positions that were not received are ignored (they may hold any value).
+        """
+        received = received.to(torch.bool)
+        safe = torch.where(received, codes, torch.zeros_like(codes))
+        tokens = self.quantizer.codebook[safe] + self.position_embedding
+        return tokens * received.unsqueeze(-1)
+
+    # ---- training heads -----------------------------------------------------------------------
+
+    def predict_next(self, z_q: Tensor, action: Tensor) -> Tensor:
+        """ẑ_{t+1} = d_ω(z_t, a_t); ``no_action_cond`` ignores ``action``. (B, N, D) → (B, N, D)."""
+        x = z_q.flatten(1)
+        if self.params.variant != "no_action_cond":
+            x = torch.cat([x, action.to(x.dtype)], dim=-1)
+        return self.td_head(x).reshape(z_q.shape)
+
+    def value(self, z_q: Tensor) -> Tensor:
+        """Ω_χ(z_t), the predicted discounted return G_t: (B, N, D) → (B,)."""
+        pooled = self.value_token(self.tokens(z_q)).mean(dim=1)
+        return self.value_out(pooled).squeeze(-1)
+
+    def reconstruct(self, z_q: Tensor) -> Tensor:
+        """Decoded image in [0, 1], (B, N, D) → (B, H, W, 3); ``reconstruction`` variant only."""
+        if self.decoder is None:
+            raise ValueError("reconstruct() needs EncoderParams.variant == 'reconstruction'")
+        p = self.params
+        patch = p.image_height_px // p.grid_rows
+        cells = torch.sigmoid(self.decoder(z_q)).reshape(z_q.shape[0], p.grid_rows, p.grid_cols, -1)
+        return depth_to_space(cells, patch, 3)

@@ -1,0 +1,143 @@
+"""Frozen parameters of the semantic encoder f_ω and its training heads (paper Sec. IV-C).
+
+The defaults are the paper's setting where it states one (N = 32 tokens of 64 dimensions, 8-bit
+codes, hidden width 128, β_χ ∈ (0, 1); Sec. V-A, Table II) and documented choices where it does
+not (grid shape, patch sizes, VQ-VAE commitment 0.25 and EMA decay 0.99 from van den Oord et al.
+2017 / Razavi et al. 2019).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+# Encoder ablations of paper Fig. "encoder" (Sec. V-F).
+VARIANTS = ("td", "reconstruction", "no_td", "no_action_cond", "frozen")
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    """Shapes, architecture and loss weights of the semantic encoder.
+
+    Image and grid: the image (``image_height_px`` × ``image_width_px`` × 3, uint8) is cut into a
+    ``grid_rows`` × ``grid_cols`` grid of patches, one token per patch (N = 32). The patch side is
+    the product of ``cnn_patch_sizes``; each CNN stage is a convolution whose kernel equals its
+    stride (non-overlapping), so stage i sees ``cnn_patch_sizes[i]``² cells of the previous map.
+    """
+
+    # Observation and action shapes (``UAVWorldEnv``: 32 × 64 image, 7-dim proprio, 3 actions).
+    image_height_px: int = 32
+    image_width_px: int = 64
+    proprio_dim: int = 7
+    action_dim: int = 3
+    # Divisor applied to each proprio entry before the FiLM MLP, so that every input is O(1):
+    # goal distance m (half the 200 m area), sin, cos, altitude m (z_max 40 m), v_f m/s (10),
+    # v_z m/s (3), yaw rate rad/s (1).
+    proprio_scale: tuple[float, ...] = (100.0, 1.0, 1.0, 40.0, 10.0, 3.0, 1.0)
+    # Token grid: grid_rows × grid_cols = N semantic tokens per frame.
+    grid_rows: int = 4
+    grid_cols: int = 8
+    # Token embedding dimension D (paper: 64).
+    token_dim: int = 64
+    # Codebook entries K; each token costs ceil(log2 K) bits at fixed length (paper: 8 bits).
+    codebook_size: int = 256
+    # Output channels and patch size (kernel = stride) of each CNN stage.
+    cnn_channels: tuple[int, ...] = (32, 64)
+    cnn_patch_sizes: tuple[int, ...] = (4, 2)
+    # Width of every hidden layer (FiLM MLP, TD head, value head, decoder; paper: 128).
+    hidden_dim: int = 128
+    # Which encoder objective (see ``encoder_loss``); one of VARIANTS.
+    variant: str = "td"
+    # β_χ, weight of the value term (Ω_χ(z_t) − G_t)² in L_enc; the paper requires (0, 1).
+    value_weight: float = 0.5
+    # β, weight of the VQ commitment term ‖z_e − sg(e)‖² (VQ-VAE default 0.25).
+    commitment_weight: float = 0.25
+    # λ, decay of the EMA codebook statistics per update (VQ-VAE-2 default 0.99).
+    ema_decay: float = 0.99
+    # ε of the Laplace smoothing of EMA cluster sizes; keeps e_k = m_k / N_k finite.
+    ema_epsilon: float = 1e-5
+    # A code whose EMA usage falls below this fraction of the uniform share (total usage / K) is
+    # dead and is re-seeded from a recent encoder output.
+    dead_code_fraction: float = 0.01
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def num_tokens(self) -> int:
+        """N, tokens per frame."""
+        return self.grid_rows * self.grid_cols
+
+    @property
+    def code_bits(self) -> int:
+        """Fixed-length bits per token, ceil(log2 K) (8 for K = 256)."""
+        return math.ceil(math.log2(self.codebook_size))
+
+    @property
+    def trainable(self) -> bool:
+        """False for the ``frozen`` ablation: f_ω stays at its random initialisation."""
+        return self.variant != "frozen"
+
+
+def _positive_ints(values: tuple) -> bool:
+    return len(values) > 0 and all(isinstance(v, int) and v >= 1 for v in values)
+
+
+def validate(p: EncoderParams) -> None:
+    """Reject parameter sets that cannot describe an encoder; messages name the field."""
+    patch = math.prod(p.cnn_patch_sizes) if _positive_ints(p.cnn_patch_sizes) else 0
+    checks = [
+        (p.variant in VARIANTS, f"encoder.variant must be one of {list(VARIANTS)}"),
+        (p.image_height_px >= 1 and p.image_width_px >= 1, "encoder.image_*_px must be >= 1"),
+        (p.proprio_dim >= 1, "encoder.proprio_dim must be >= 1"),
+        (p.action_dim >= 1, "encoder.action_dim must be >= 1"),
+        (len(p.proprio_scale) == p.proprio_dim, "encoder.proprio_scale needs proprio_dim entries"),
+        (all(s > 0 for s in p.proprio_scale), "encoder.proprio_scale entries must be > 0"),
+        (p.grid_rows >= 1 and p.grid_cols >= 1, "encoder.grid_rows/grid_cols must be >= 1"),
+        (p.token_dim >= 2, "encoder.token_dim must be >= 2"),
+        (p.codebook_size >= 2, "encoder.codebook_size must be >= 2"),
+        (_positive_ints(p.cnn_channels), "encoder.cnn_channels must be positive ints"),
+        (_positive_ints(p.cnn_patch_sizes), "encoder.cnn_patch_sizes must be positive ints"),
+        (
+            len(p.cnn_channels) == len(p.cnn_patch_sizes),
+            "encoder.cnn_channels and encoder.cnn_patch_sizes must have the same length",
+        ),
+        (
+            patch * p.grid_rows == p.image_height_px and patch * p.grid_cols == p.image_width_px,
+            "encoder.cnn_patch_sizes must multiply to image_height_px/grid_rows "
+            "= image_width_px/grid_cols",
+        ),
+        (p.hidden_dim >= 1, "encoder.hidden_dim must be >= 1"),
+        (0 < p.value_weight < 1, "encoder.value_weight (beta_chi) must be in (0, 1)"),
+        (p.commitment_weight >= 0, "encoder.commitment_weight must be >= 0"),
+        (0 < p.ema_decay < 1, "encoder.ema_decay must be in (0, 1)"),
+        (p.ema_epsilon > 0, "encoder.ema_epsilon must be > 0"),
+        (0 <= p.dead_code_fraction < 1, "encoder.dead_code_fraction must be in [0, 1)"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ValueError(message)
+
+
+def _tuple_if_sequence(value: Any) -> Any:
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        return tuple(value)
+    return value
+
+
+def encoder_params_from_dict(values: dict[str, Any]) -> EncoderParams:
+    """Build EncoderParams from the ``encoder`` config; unknown keys raise ValueError.
+
+    A ``name`` key (the Hydra group's own label) is ignored; sequences (lists, OmegaConf
+    ListConfig) become tuples so that the frozen dataclass stays hashable.
+    """
+    names = {f.name for f in dataclasses.fields(EncoderParams)}
+    values = {k: v for k, v in dict(values).items() if k != "name"}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown EncoderParams field(s): {', '.join(unknown)}")
+    kwargs = {k: _tuple_if_sequence(v) for k, v in values.items()}
+    return EncoderParams(**kwargs)
