@@ -53,18 +53,22 @@ def test_iid_losses_at_the_configured_rate(per):
 
 
 def test_gilbert_rate_and_burst_length():
-    ch = FixedPerChannel(per=0.1, model="gilbert", mean_burst_slots=5.0)
+    per, burst, n = 0.1, 5.0, 400_000
+    ch = FixedPerChannel(per=per, model="gilbert", mean_burst_slots=burst)
     ch.reset(None, 2, 0, 0, 0)
-    mask, codes = selected()
-    losses = []
-    for _ in range(200_000):
-        losses.append(bool(ch.transmit(mask, codes, 96).lost.any()))
+    losses = np.empty(n, bool)
+    for i in range(n):
+        losses[i] = ch.slot_error_probability() == 1.0
         ch.advance(0, 0, 0, 0, 0.5)
-    losses = np.array(losses)
     edges = np.diff(np.concatenate([[0], losses.astype(int), [0]]))
     bursts = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
-    assert abs(losses.mean() - 0.1) < 0.01  # correlated samples: ~10x the iid bound
-    assert abs(bursts.mean() - 5.0) / 5.0 < 0.05
+    # Two-state chain: the sample mean's variance is p(1-p)/n · (1+λ)/(1-λ), λ = 1 - p_GB - p_BG;
+    # bursts are geometric with mean L_b and variance L_b(L_b - 1).
+    p_gb, p_bg = per / (burst * (1 - per)), 1 / burst
+    lam = 1 - p_gb - p_bg
+    assert abs(losses.mean() - per) <= 4 * math.sqrt(per * (1 - per) / n * (1 + lam) / (1 - lam))
+    assert abs(bursts.mean() - burst) <= 4 * math.sqrt(burst * (burst - 1) / len(bursts))
+    assert 4 * math.sqrt(burst * (burst - 1) / len(bursts)) <= 0.05 * burst  # notes: ±5 %
 
 
 def test_gilbert_needs_whole_packet_losses_and_valid_rates():

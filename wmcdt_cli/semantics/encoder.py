@@ -83,6 +83,11 @@ class SemanticEncoder(nn.Module):
         )
         action_in = 0 if p.variant == "no_action_cond" else p.action_dim
         self.td_head = _mlp(n * d + action_in, hidden, n * d)
+        # Ω_χ = offset + scale · MLP(z): the affine is fitted to the training returns once
+        # (``set_return_statistics``) so that the MLP works at O(1) scale whatever the rewards.
+        self.register_buffer("return_offset", torch.zeros(()))
+        self.register_buffer("return_scale", torch.ones(()))
+        self.register_buffer("return_statistics_set", torch.zeros((), dtype=torch.bool))
         self.value_token = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
         self.value_out = nn.Sequential(nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
         patch = p.image_height_px // p.grid_rows
@@ -153,7 +158,18 @@ class SemanticEncoder(nn.Module):
     def value(self, z_q: Tensor) -> Tensor:
         """Ω_χ(z_t), the predicted discounted return G_t: (B, N, D) → (B,)."""
         pooled = self.value_token(self.tokens(z_q)).mean(dim=1)
-        return self.value_out(pooled).squeeze(-1)
+        return self.return_offset + self.return_scale * self.value_out(pooled).squeeze(-1)
+
+    @torch.no_grad()
+    def set_return_statistics(self, mean: float, std: float) -> None:
+        """Fix the value head's output affine to the returns' mean and std (std floored at 1e-3).
+
+        Not a change of L_enc: the value term stays (Ω_χ(z_t) − G_t)² in return units; only the
+        head's parameterisation is data-scaled, which Adam at lr 3e-4 needs when |G| ~ 10-100.
+        """
+        self.return_offset.fill_(float(mean))
+        self.return_scale.fill_(max(float(std), 1e-3))
+        self.return_statistics_set.fill_(True)
 
     def reconstruct(self, z_q: Tensor) -> Tensor:
         """Decoded image in [0, 1], (B, N, D) → (B, H, W, 3); ``reconstruction`` variant only."""

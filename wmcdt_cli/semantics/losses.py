@@ -53,8 +53,8 @@ def encoder_loss(
     loss = p.value_weight * value_term + p.commitment_weight * q.commitment
     perplexity, used = code_usage(q.codes, p.codebook_size)
     metrics = {
-        "encoder/value": float(value_term),
-        "encoder/commitment": float(q.commitment),
+        "encoder/value": value_term.item(),
+        "encoder/commitment": q.commitment.item(),
         "encoder/perplexity": perplexity,
         "encoder/codes_used": float(used),
         "encoder/restarts": float(q.restarted),
@@ -63,14 +63,14 @@ def encoder_loss(
         z_next = q.z_q[z_t.shape[0] :].detach()
         td_term = (model.predict_next(z_t, batch["action"]) - z_next).pow(2).sum((1, 2)).mean()
         loss = loss + td_term
-        metrics["encoder/td"] = float(td_term)
+        metrics["encoder/td"] = td_term.item()
     if p.variant == "reconstruction":
         target = batch["image"].to(z_t.dtype) / 255.0
         recon_term = (model.reconstruct(z_t) - target).pow(2).sum((1, 2, 3)).mean()
         loss = loss + recon_term
-        metrics["encoder/recon"] = float(recon_term)
-        metrics["encoder/recon_mse"] = float(recon_term) / target[0].numel()
-    metrics["encoder/loss"] = float(loss)
+        metrics["encoder/recon"] = recon_term.item()
+        metrics["encoder/recon_mse"] = recon_term.item() / target[0].numel()
+    metrics["encoder/loss"] = loss.item()
     return loss, metrics
 
 

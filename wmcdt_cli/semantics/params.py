@@ -61,7 +61,7 @@ class EncoderParams:
     ema_epsilon: float = 1e-5
     # A code whose EMA usage falls below this fraction of the uniform share (total usage / K) is
     # dead and is re-seeded from a recent encoder output.
-    dead_code_fraction: float = 0.01
+    dead_code_fraction: float = 0.05
 
     def __post_init__(self) -> None:
         validate(self)

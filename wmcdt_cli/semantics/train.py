@@ -64,12 +64,18 @@ def train_encoder(
     update, logged at every ``log_every``-th update and at the last one. A fresh Adam
     (paper: lr 3e-4, batch 128) is created per call.
 
+    On a fresh model, the value head's output affine is first set to the mean and std of the
+    returns of ``data`` (``SemanticEncoder.set_return_statistics``); later calls keep it.
+
     The ``frozen`` variant is not trained: only its codebook is seeded from encoder outputs of
     one batch (so that its codes spread over the data), and the history is empty.
     """
     if steps < 0 or batch_size < 1 or log_every < 1:
         raise ValueError("train_encoder needs steps >= 0, batch_size >= 1 and log_every >= 1")
     rows = transition_rows(data)
+    if not bool(model.return_statistics_set):
+        returns = data["ret"][rows].astype(np.float64)
+        model.set_return_statistics(returns.mean(), returns.std())
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
     if not model.trainable:
