@@ -12,6 +12,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def test_every_subpackage_is_listed_for_the_wheel():
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"])
+    found = {"wmcdt_cli." + p.parent.name for p in (ROOT / "wmcdt_cli").glob("*/__init__.py")}
+    assert found | {"wmcdt_cli", "wmcdt_cli.conf"} == listed
+
+
 @pytest.mark.slow
 def test_wheel_runs_eval_from_another_directory(tmp_path):
     wheels, target, runs = tmp_path / "wheels", tmp_path / "site", tmp_path / "runs"

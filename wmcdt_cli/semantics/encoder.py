@@ -94,6 +94,7 @@ class SemanticEncoder(nn.Module):
         self.decoder = _mlp(d, hidden, patch * patch * 3) if p.variant == "reconstruction" else None
         if not p.trainable:
             self.requires_grad_(False)
+            self.quantizer.update_codebook = False
 
     @property
     def trainable(self) -> bool:

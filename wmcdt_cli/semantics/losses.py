@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from .encoder import SemanticEncoder
+from .quantizer import Quantized
 
 BATCH_KEYS = ("image", "proprio", "action", "next_image", "next_proprio", "ret")
 
@@ -20,58 +21,75 @@ def code_usage(codes: Tensor, num_codes: int) -> tuple[float, int]:
     return float(torch.exp(-(probs * probs.log()).sum())), int((counts > 0).sum())
 
 
+TD_VARIANTS = ("td", "frozen", "no_action_cond")
+
+
+def td_term(prediction: Tensor, target: Tensor) -> Tensor:
+    """‖ẑ_{t+1} − sg(z_{t+1})‖², summed over the N × D token entries, mean over the batch."""
+    return (prediction - target.detach()).pow(2).sum((1, 2)).mean()
+
+
+def value_term(value: Tensor, ret: Tensor) -> Tensor:
+    """(Ω_χ(z_t) − G_t)², mean over the batch (β_χ is applied by the caller)."""
+    return (value - ret.to(value.dtype)).pow(2).mean()
+
+
+def reconstruction_term(decoded: Tensor, image: Tensor) -> Tensor:
+    """‖x̂_t − x_t‖² with x_t = image / 255 ∈ [0, 1], summed over H × W × 3, mean over the batch."""
+    return (decoded - image.to(decoded.dtype) / 255.0).pow(2).sum((1, 2, 3)).mean()
+
+
 def encoder_loss(
     model: SemanticEncoder, batch: dict[str, Tensor], generator: torch.Generator | None = None
 ) -> tuple[Tensor, dict[str, float]]:
     """L_enc of paper Sec. IV-C (eq. L_enc) plus the VQ commitment term; returns (loss, metrics).
 
-    With z = z_q (straight-through quantised tokens), means over the batch, and ‖·‖² the squared
-    L2 norm over all N × D token entries:
+    With z = z_q (straight-through quantised tokens) and commit = Σ_n ‖z_e,n − sg(e_{k_n})‖²:
 
-    - ``td``, ``frozen``: ‖d_ω(z_t, a_t) − sg(z_{t+1})‖² + β_χ(Ω_χ(z_t) − G_t)² + β·commit
-    - ``no_action_cond``: the same with d_ω(z_t) (the action is not an input)
-    - ``no_td``: β_χ(Ω_χ(z_t) − G_t)² + β·commit
-    - ``reconstruction``: ‖x̂_t − x_t‖² + β_χ(Ω_χ(z_t) − G_t)² + β·commit, the image term
-      replacing the TD term: x_t the image in [0, 1], x̂_t = ``reconstruct(z_t)``, the squared
-      norm summed over all H × W × 3 entries (the same reduction as the TD term)
+    - ``td``, ``frozen``: ``td_term`` + β_χ ``value_term`` + β commit (``frozen``: evaluation only)
+    - ``no_action_cond``: the same, with d_ω(z_t) not given the action
+    - ``no_td``: β_χ ``value_term`` + β commit
+    - ``reconstruction``: ``reconstruction_term`` (in place of the TD term) + β_χ ``value_term``
+      + β commit, x̂_t = ``reconstruct(z_t)``
 
-    commit = Σ_n ‖z_e,n − sg(e_{k_n})‖² over the frames encoded (t, and t+1 when the TD term is
-    used). The target z_{t+1} is the quantised next frame, i.e. the codebook vectors the server
-    would receive. Batch keys: ``image`` (B, H, W, 3) uint8, ``proprio`` (B, P), ``action``
-    (B, A), ``next_image``, ``next_proprio``, ``ret`` (B,) Monte-Carlo returns G_t.
-    ``frozen`` computes its loss for evaluation only; its parameters do not require grad.
+    The TD target z_{t+1} is the quantised next frame, the codebook vectors the server would
+    receive. commit covers the frames encoded (t, and t+1 for the TD variants). Batch keys:
+    ``image`` (B, H, W, 3) uint8, ``proprio`` (B, P), ``action`` (B, A), ``next_image``,
+    ``next_proprio``, ``ret`` (B,) Monte-Carlo returns G_t.
     """
     p = model.params
-    use_td = p.variant in ("td", "frozen", "no_action_cond")
-    image, proprio = batch["image"], batch["proprio"]
-    if use_td:  # one pass over [o_t; o_{t+1}] so that both halves share one EMA update
-        image = torch.cat([image, batch["next_image"]])
-        proprio = torch.cat([proprio, batch["next_proprio"]])
-    q = model(image, proprio, generator)
-    z_t = q.z_q[: batch["image"].shape[0]]
-    value_term = (model.value(z_t) - batch["ret"].to(z_t.dtype)).pow(2).mean()
-    loss = p.value_weight * value_term + p.commitment_weight * q.commitment
+    q, z_t = _encode(model, batch, p.variant in TD_VARIANTS, generator)
+    value_loss = value_term(model.value(z_t), batch["ret"])
+    loss = p.value_weight * value_loss + p.commitment_weight * q.commitment
     perplexity, used = code_usage(q.codes, p.codebook_size)
     metrics = {
-        "encoder/value": value_term.item(),
+        "encoder/value": value_loss.item(),
         "encoder/commitment": q.commitment.item(),
         "encoder/perplexity": perplexity,
         "encoder/codes_used": float(used),
         "encoder/restarts": float(q.restarted),
     }
-    if use_td:
-        z_next = q.z_q[z_t.shape[0] :].detach()
-        td_term = (model.predict_next(z_t, batch["action"]) - z_next).pow(2).sum((1, 2)).mean()
-        loss = loss + td_term
-        metrics["encoder/td"] = td_term.item()
+    if p.variant in TD_VARIANTS:
+        td_loss = td_term(model.predict_next(z_t, batch["action"]), q.z_q[len(z_t) :])
+        loss = loss + td_loss
+        metrics["encoder/td"] = td_loss.item()
     if p.variant == "reconstruction":
-        target = batch["image"].to(z_t.dtype) / 255.0
-        recon_term = (model.reconstruct(z_t) - target).pow(2).sum((1, 2, 3)).mean()
-        loss = loss + recon_term
-        metrics["encoder/recon"] = recon_term.item()
-        metrics["encoder/recon_mse"] = recon_term.item() / target[0].numel()
+        recon_loss = reconstruction_term(model.reconstruct(z_t), batch["image"])
+        loss = loss + recon_loss
+        metrics["encoder/recon"] = recon_loss.item()
+        metrics["encoder/recon_mse"] = recon_loss.item() / batch["image"][0].numel()
     metrics["encoder/loss"] = loss.item()
     return loss, metrics
+
+
+def _encode(model, batch, with_next: bool, generator) -> tuple[Quantized, Tensor]:
+    """Quantise o_t (and o_{t+1}) in one pass, so that both share one EMA codebook update."""
+    image, proprio = batch["image"], batch["proprio"]
+    if with_next:
+        image = torch.cat([image, batch["next_image"]])
+        proprio = torch.cat([proprio, batch["next_proprio"]])
+    q = model(image, proprio, generator)
+    return q, q.z_q[: len(batch["image"])]
 
 
 def saliency(model: SemanticEncoder, z_q: Tensor) -> Tensor:

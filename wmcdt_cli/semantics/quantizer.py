@@ -36,10 +36,12 @@ def squared_distances(z: Tensor, codebook: Tensor) -> Tensor:
 def nearest_codes(z: Tensor, codebook: Tensor) -> Tensor:
     """k_n = argmin_k ‖z_n − e_k‖² (VQ-VAE eq. 1); (..., D) → (...,) int64.
 
-    ‖z‖² is the same for every k, so it is left out of the argmin.
+    ‖z‖² is the same for every k, so it is left out of the argmin; one fused addmm computes
+    ‖e_k‖² − 2 z·e_k (this is on the agent's per-slot path).
     """
-    scores = (codebook * codebook).sum(-1) - 2 * (z @ codebook.T)
-    return scores.argmin(-1)
+    flat = z.reshape(-1, z.shape[-1])
+    scores = torch.addmm((codebook * codebook).sum(-1), flat, codebook.T, alpha=-2)
+    return scores.argmin(-1).reshape(z.shape[:-1])
 
 
 def confidence(z_e: Tensor, codebook: Tensor, temperature: float) -> Tensor:
@@ -60,7 +62,10 @@ class VectorQuantizer(nn.Module):
     The codebook is a buffer, not a parameter: it moves only by the EMA statistics, never by the
     optimiser. ``cluster_size`` starts at zero, which marks the codebook as not yet fitted: the
     first train-mode call seeds all K codes from that batch's encoder outputs (data-dependent
-    initialisation), so no code starts dead far from the data.
+    initialisation), so no code starts dead far from the data. An unused code keeps its vector
+    (m_k and N_k decay together) until N_k nears ε, after which the smoothing shrinks it toward
+    the origin; the dead-code restart replaces it long before (after ~ln(f)/ln(λ) ≈ 300
+    updates for f = 0.05, λ = 0.99).
     """
 
     def __init__(
@@ -69,6 +74,8 @@ class VectorQuantizer(nn.Module):
         super().__init__()
         self.num_codes, self.dim = num_codes, dim
         self.decay, self.epsilon, self.dead_fraction = decay, epsilon, dead_fraction
+        # False pins the codebook (the ``frozen`` ablation): train mode then changes nothing.
+        self.update_codebook = True
         # Before fitting, random points on the LayerNorm sphere (zero mean, norm √D) like z_e.
         init = nn.functional.layer_norm(torch.randn(num_codes, dim), (dim,))
         self.register_buffer("codebook", init)
@@ -80,15 +87,16 @@ class VectorQuantizer(nn.Module):
         return bool(self.cluster_size.sum() > 0)
 
     def forward(self, z_e: Tensor, generator: torch.Generator | None = None) -> Quantized:
-        """Quantise z_e (B, N, D); in train mode also update the codebook afterwards."""
+        """Quantise z_e (B, N, D); in train mode (if ``update_codebook``) then move the codebook."""
         flat = z_e.detach().reshape(-1, self.dim)
-        if self.training and not self.fitted:
+        update = self.training and self.update_codebook
+        if update and not self.fitted:
             self.seed_codebook(flat, generator)
         codes = nearest_codes(flat, self.codebook)
         chosen = self.codebook[codes].reshape(z_e.shape)
         commitment = (z_e - chosen).pow(2).sum((-2, -1)).mean()
         z_q = z_e + (chosen - z_e).detach()
-        restarted = self._ema_update(flat, codes, generator) if self.training else 0
+        restarted = self._ema_update(flat, codes, generator) if update else 0
         return Quantized(z_q, codes.reshape(z_e.shape[:-1]), commitment, restarted)
 
     @torch.no_grad()

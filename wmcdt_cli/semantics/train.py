@@ -57,25 +57,20 @@ def train_encoder(
 ) -> list[dict[str, float]]:
     """Minimise ``encoder_loss`` with Adam for ``steps`` updates; returns the metric history.
 
-    Minibatches are drawn uniformly with replacement from the transition rows by
-    ``np.random.default_rng(seed)``; codebook restarts draw from a ``torch.Generator`` seeded
-    with ``seed``. Together with the caller's ``torch.manual_seed`` before building the model,
-    the history is a function of the seed. Each entry holds ``step`` and the metrics of that
-    update, logged at every ``log_every``-th update and at the last one. A fresh Adam
-    (paper: lr 3e-4, batch 128) is created per call.
-
-    On a fresh model, the value head's output affine is first set to the mean and std of the
-    returns of ``data`` (``SemanticEncoder.set_return_statistics``); later calls keep it.
-
-    The ``frozen`` variant is not trained: only its codebook is seeded from encoder outputs of
-    one batch (so that its codes spread over the data), and the history is empty.
+    Minibatches: uniform with replacement over transition rows, ``np.random.default_rng(seed)``;
+    codebook restarts: a ``torch.Generator`` seeded with ``seed``. With the caller's
+    ``torch.manual_seed`` before building the model, the history is a function of the seed.
+    Entries hold ``step`` and that update's metrics, every ``log_every``-th update and the last.
+    A fresh Adam (paper: lr 3e-4, batch 128) per call. On a fresh model the value head's output
+    affine is first set to the returns' mean and std (``set_return_statistics``).
+    ``frozen`` is not trained: its codebook is seeded from one batch's encoder outputs (so
+    that its codes spread over the data) and the history is empty.
     """
     if steps < 0 or batch_size < 1 or log_every < 1:
         raise ValueError("train_encoder needs steps >= 0, batch_size >= 1 and log_every >= 1")
     rows = transition_rows(data)
     if not bool(model.return_statistics_set):
-        returns = data["ret"][rows].astype(np.float64)
-        model.set_return_statistics(returns.mean(), returns.std())
+        model.set_return_statistics(*_return_statistics(data, rows))
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(seed)
     if not model.trainable:
@@ -93,6 +88,11 @@ def train_encoder(
         if step % log_every == 0 or step == steps - 1:
             history.append({"step": float(step), **metrics})
     return history
+
+
+def _return_statistics(data: dict[str, np.ndarray], rows: np.ndarray) -> tuple[float, float]:
+    returns = data["ret"][rows].astype(np.float64)
+    return float(returns.mean()), float(returns.std())
 
 
 @torch.no_grad()
