@@ -6,6 +6,8 @@ defaults:
   - world: default
   - channel: uav_fading
   - method: oracle
+  - encoder: default
+  - selector: random
   - experiment: default
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
@@ -16,7 +18,13 @@ seed: 0                    # method seed (training seed for learned methods)
 gamma: 0.99                # discount of the logged discounted return and discounted bits
 tokens:
   n: 32                    # N candidate semantic tokens per slot (paper Sec. V-A)
-  bits_per_token: 8        # codebook of 256 entries
+  coding: fixed            # fixed: 8 bits per token (paper) | entropy: Huffman lengths from code use
+pretrain:                  # stage 1 of Algorithm 1, shared by every method that sends tokens
+  transitions: 50000       # paper Table II: 5e4 encoder pretraining samples
+  steps: 2000              # updates at batch 128
+  batch_size: 128
+  lr: 0.0003
+  held_out_fraction: 0.1
 runs_root: ${oc.env:WMCDT_RUNS_ROOT,runs}
 run_dir: ${runs_root}/${experiment_name}/${method.name}/budget=${budget}/seed=${seed}
 force: false               # overwrite an existing eval log in the run directory

@@ -63,7 +63,7 @@ def _eval_task(cfg: DictConfig) -> None:
     title = f"{cfg.method.name} · budget {cfg.budget} bits/slot · seed {cfg.seed}"
     progress = ProgressSink(int(cfg.eval.episodes), title, console) if interactive else None
     try:
-        result = evaluate(cfg, run_dir, progress)
+        result = evaluate(cfg, run_dir, progress, log=console.print)
     except UserError as exc:
         fail(str(exc))
     if result.reused:
@@ -109,6 +109,45 @@ def eval_command(
     except UserError as exc:
         fail(str(exc))
     run_hydra("eval", _eval_task, [*flags, *overrides], prog="wmcdt eval")
+
+
+def _pretrain_task(cfg: DictConfig) -> None:
+    from omegaconf import OmegaConf
+
+    from .pretrain import pretrained_encoder
+
+    def plain(node):
+        return OmegaConf.to_container(node, resolve=True)
+
+    console = Console(stderr=True)
+    try:
+        artifact = pretrained_encoder(plain(cfg.world), plain(cfg.encoder), plain(cfg.pretrain),
+                                      int(cfg.seed), float(cfg.gamma), Path(cfg.runs_root),
+                                      console.print)
+    except ValueError as exc:
+        fail(f"invalid configuration: {exc}")
+    verb = "built" if artifact.built else "found (same config)"
+    Console().print(f"encoder {verb}: {artifact.directory}", soft_wrap=True)
+
+
+@app.command("pretrain-encoder", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def pretrain_command(ctx: typer.Context) -> None:
+    """Stage 1: pretrain the semantic encoder, or find the artifact of the same config."""
+    from .pretrain import PretrainParams
+    from .semantics import encoder_params_from_dict
+
+    try:
+        flags, overrides = split_args(list(ctx.args))
+        for cfg in compose_checked("pretrain", overrides):
+            try:
+                encoder_params_from_dict(dict(cfg.encoder))
+                PretrainParams(**cfg.pretrain)
+            except ValueError as exc:
+                raise UserError(f"invalid configuration: {exc}") from exc
+            check_writable(Path(cfg.runs_root))
+    except UserError as exc:
+        fail(str(exc))
+    run_hydra("pretrain", _pretrain_task, [*flags, *overrides], prog="wmcdt pretrain-encoder")
 
 
 def _channel_map_task(cfg: DictConfig) -> None:

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from .channel import make_channel
 from .errors import UserError
 from .loop import EpisodeSpec, run_episode
-from .methods import METHODS, make_agent
+from .methods import METHODS, MethodContext, make_agent
 from .runlog import McapSink, RunLog, read_topics
 from .runs import check_run_dir, check_writable, claim_run_dir, same_evaluation
 from .world import UAVWorldEnv, world_params_from_dict
@@ -62,10 +62,17 @@ def agent_seed(seed: int, episode: int) -> int:
 
 def build_components(cfg: DictConfig):
     """World params, agent and channel of ``cfg``; an invalid slice raises UserError."""
+    def plain(node):
+        return OmegaConf.to_container(node, resolve=True)
+
     try:
-        world = world_params_from_dict(OmegaConf.to_container(cfg.world, resolve=True))
-        agent = make_agent(OmegaConf.to_container(cfg.method, resolve=True), world)
-        channel = make_channel(OmegaConf.to_container(cfg.channel, resolve=True), world)
+        world = world_params_from_dict(plain(cfg.world))
+        context = MethodContext(
+            world=plain(cfg.world), encoder=plain(cfg.encoder), pretrain=plain(cfg.pretrain),
+            selector=plain(cfg.selector), budget=int(cfg.budget), seed=int(cfg.seed),
+            gamma=float(cfg.gamma), runs_root=Path(cfg.runs_root), coding=str(cfg.tokens.coding))
+        agent = make_agent(plain(cfg.method), world, context)
+        channel = make_channel(plain(cfg.channel), world)
     except (ValueError, TypeError) as exc:
         raise UserError(f"invalid configuration: {exc}") from exc
     return world, agent, channel
@@ -106,7 +113,7 @@ def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
     raise UserError(f"{final} {why}; pass --force to replace it, or choose another --run")
 
 
-def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
+def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalResult:
     """Run ``cfg.eval.episodes`` episodes into ``run_dir/eval-budget=<U>.mcap``.
 
     ``progress`` is an optional extra log sink (the CLI's progress bar). A new log is written
@@ -118,6 +125,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None) -> EvalResult:
     done = finished_result(cfg, run_dir)
     if done is not None:
         return done
+    agent.prepare(log=log)
     claim_run_dir(run_dir, cfg, force=bool(cfg.force))
     final = run_dir / eval_log_name(int(cfg.budget))
     path = final.with_name(final.name + ".partial") if final.exists() else final

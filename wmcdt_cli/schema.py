@@ -16,7 +16,16 @@ from omegaconf import MISSING
 @dataclass
 class TokensSchema:
     n: int = 32
-    bits_per_token: int = 8
+    coding: str = "fixed"
+
+
+@dataclass
+class PretrainSchema:
+    transitions: int = 50_000
+    steps: int = 2_000
+    batch_size: int = 128
+    lr: float = 3e-4
+    held_out_fraction: float = 0.1
 
 
 @dataclass
@@ -32,6 +41,7 @@ class EvalSchema:
     seed: int = MISSING
     gamma: float = MISSING
     tokens: TokensSchema = field(default_factory=TokensSchema)
+    pretrain: PretrainSchema = field(default_factory=PretrainSchema)
     runs_root: str = MISSING
     run_dir: str = MISSING
     force: bool = False
@@ -40,6 +50,8 @@ class EvalSchema:
     world: Any = MISSING
     channel: Any = MISSING
     method: Any = MISSING
+    encoder: Any = MISSING
+    selector: Any = MISSING
 
 
 @dataclass

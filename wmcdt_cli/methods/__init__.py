@@ -1,14 +1,17 @@
 """Methods (DESIGN 3.7): one agent protocol, one registry."""
 
-from .base import Agent, RandomAgent
+from .base import Agent, MethodContext, Packet, RandomAgent
+from .bc import BcAgent
 from .oracle import OracleAgent
 
-METHODS = {"oracle": OracleAgent, "random": RandomAgent}
+METHODS = {"oracle": OracleAgent, "random": RandomAgent, "bc": BcAgent}
 
-__all__ = ["METHODS", "Agent", "OracleAgent", "RandomAgent", "make_agent"]
+__all__ = ["METHODS", "Agent", "BcAgent", "MethodContext", "OracleAgent", "Packet", "RandomAgent",
+           "make_agent"]
 
 
-def make_agent(config: dict, world):
-    """The agent named by ``config["name"]``, built from its config slice and the world params."""
+def make_agent(config: dict, world, context: MethodContext | None = None):
+    """The agent named by ``config["name"]``, built from its config slice, the world params and,
+    for methods that send tokens, the run context. Construction validates; ``prepare()`` loads."""
     params = {k: v for k, v in config.items() if k != "name"}
-    return METHODS[config["name"]](world=world, **params)
+    return METHODS[config["name"]](world=world, context=context, **params)

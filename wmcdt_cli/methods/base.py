@@ -3,9 +3,27 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class MethodContext:
+    """What a method that sends tokens needs beyond its own config slice: the config slices of
+    the world, encoder, stage-1 pretraining and selector, the run's budget, seed and γ, where
+    artifacts are kept, and how token lengths are coded (``fixed`` | ``entropy``)."""
+
+    world: dict
+    encoder: dict
+    pretrain: dict
+    selector: dict
+    budget: int
+    seed: int
+    gamma: float
+    runs_root: Path
+    coding: str = "fixed"
 
 
 @dataclass(frozen=True)
@@ -35,6 +53,9 @@ class Agent(Protocol):
     transmits: bool
     selector_name: str  # "none" for methods that send nothing
 
+    def prepare(self, log) -> None:
+        """Load or build what the method needs before its first episode (artifacts)."""
+
     def reset(self, info: dict[str, Any], seed: int) -> Any:
         raise NotImplementedError("reset(info, seed) -> state")
 
@@ -53,9 +74,12 @@ class RandomAgent:
     transmits = False
     selector_name = "none"
 
-    def __init__(self, world=None, **params: Any):
+    def __init__(self, world=None, context=None, **params: Any):
         if params:
             raise ValueError(f"method 'random' takes no parameters, got {sorted(params)}")
+
+    def prepare(self, log=None) -> None:
+        """Nothing to load."""
 
     def reset(self, info: dict[str, Any], seed: int) -> np.random.Generator:
         return np.random.default_rng([seed, 0x5EED])

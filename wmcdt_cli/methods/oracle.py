@@ -108,7 +108,7 @@ class OracleAgent:
     transmits = False
     selector_name = "none"
 
-    def __init__(self, world: WorldParams, **params: Any):
+    def __init__(self, world: WorldParams, context=None, **params: Any):
         known = {f.name for f in dataclasses.fields(OracleParams)}
         unknown = sorted(set(params) - known)
         if unknown:
@@ -179,6 +179,9 @@ class OracleAgent:
         return Plan(path, s, need, v_curve, cruise_m, found)
 
     # ---------------------------------------------------------------- control
+    def prepare(self, log=None) -> None:
+        """The oracle plans per episode; nothing to load."""
+
     def packet(self, state: OracleState, obs: dict):
         """The oracle reads the true state: it sends nothing."""
         return state, None

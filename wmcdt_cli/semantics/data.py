@@ -44,14 +44,28 @@ def _explore_action(rng: np.random.Generator, previous: np.ndarray, smoothing: f
     )
 
 
-def _run_episode(env, rng, budget: int, smoothing: float, reset_seed) -> tuple[list, list, list]:
+class SmoothRandomPolicy:
+    """The default exploration: AR(1)-smoothed random actions (see ``_explore_action``)."""
+
+    def __init__(self, smoothing: float = 0.8):
+        self.smoothing = smoothing
+
+    def reset(self, info: dict, rng: np.random.Generator) -> None:
+        self.action = rng.uniform(-1, 1, 3).astype(np.float32)
+
+    def __call__(self, obs: dict, info: dict, rng: np.random.Generator) -> np.ndarray:
+        self.action = _explore_action(rng, self.action, self.smoothing)
+        return self.action
+
+
+def _run_episode(env, rng, budget: int, policy, reset_seed) -> tuple[list, list, list]:
     """One episode of at most ``budget`` steps: (observations, actions, rewards)."""
-    obs, _ = env.reset(seed=reset_seed)
+    obs, info = env.reset(seed=reset_seed)
+    policy.reset(info, rng)
     observations, actions, rewards = [obs], [], []
-    action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
     while len(actions) < budget:
-        action = _explore_action(rng, action, smoothing)
-        obs, reward, terminated, truncated, _ = env.step(action)
+        action = policy(obs, info, rng)
+        obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)
         rewards.append(reward)
@@ -61,20 +75,24 @@ def _run_episode(env, rng, budget: int, smoothing: float, reset_seed) -> tuple[l
 
 
 def collect_exploration_data(
-    env, n_transitions: int, seed: int, gamma: float = 0.99, smoothing: float = 0.8
+    env, n_transitions: int, seed: int, gamma: float = 0.99, smoothing: float = 0.8,
+    policy=None,
 ) -> dict[str, np.ndarray]:
-    """Roll an AR(1)-noise exploration policy in ``env`` for ``n_transitions`` steps.
+    """Roll an exploration policy in ``env`` for ``n_transitions`` steps.
 
     ``env`` is a ``UAVWorldEnv`` (or any env with its dict observations); the first reset uses
     ``seed``, later ones continue the env's own RNG, and the policy draws from
-    ``np.random.default_rng(seed)``, so the dataset is a function of ``seed``.
+    ``np.random.default_rng(seed)``, so the dataset is a function of ``seed``. ``policy`` has
+    ``reset(info, rng)`` and ``__call__(obs, info, rng) -> action``; the default is
+    ``SmoothRandomPolicy(smoothing)``.
     """
+    policy = policy or SmoothRandomPolicy(smoothing)
     rng = np.random.default_rng(seed)
     frames: dict[str, list] = {k: [] for k in FRAME_KEYS}
     episode, remaining = 0, n_transitions
     while remaining > 0:
         observations, actions, rewards = _run_episode(
-            env, rng, remaining, smoothing, seed if episode == 0 else None
+            env, rng, remaining, policy, seed if episode == 0 else None
         )
         start, steps = len(frames["image"]), len(actions)
         returns = monte_carlo_returns(np.asarray(rewards), gamma)

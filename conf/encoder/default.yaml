@@ -1,0 +1,21 @@
+# The semantic encoder f_ω with its 8-bit codebook (docs/tokens.md); variants for the ablation:
+# encoder.variant=td (default) | reconstruction | no_td | no_action_cond | frozen.
+name: default
+image_height_px: 32
+image_width_px: 64
+proprio_dim: 7
+action_dim: 3
+proprio_scale: [100.0, 1.0, 1.0, 40.0, 10.0, 3.0, 1.0]
+grid_rows: 4
+grid_cols: 8
+token_dim: 64
+codebook_size: 256
+cnn_channels: [32, 64]
+cnn_patch_sizes: [4, 2]
+hidden_dim: 128
+variant: td
+value_weight: 0.5
+commitment_weight: 0.25
+ema_decay: 0.99
+ema_epsilon: 1.0e-05
+dead_code_fraction: 0.05

@@ -1,0 +1,10 @@
+# Behaviour cloning of the oracle on the received tokens only (docs/tokens.md): no RL, no twin.
+name: bc
+demo_transitions: 20000        # oracle flights with action noise, labelled with the oracle's action
+train_steps: 3000
+batch_size: 128
+lr: 0.0003
+hidden: 128
+action_noise: 0.3
+packet_loss: 0.1               # training-time whole-packet drops (so an empty reception is known)
+confidence_temperature: 1.0    # for selector=confidence_topk

@@ -1,0 +1,2 @@
+# Uniformly random tokens, as many as fit the budget.
+name: random

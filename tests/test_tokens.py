@@ -1,0 +1,95 @@
+"""The token pipeline end to end: encoder artifact, selectors under the budget, method=bc."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from wmcdt_cli.cli import app
+from wmcdt_cli.pretrain import pretrained_encoder
+from wmcdt_cli.runlog import read_topics
+
+# Small enough for the test suite; the defaults (5e4 transitions, 2000 updates) are benchmarked.
+TINY = ["world=easy", "pretrain.transitions=3000", "pretrain.steps=150",
+        "method.demo_transitions=3000", "method.train_steps=400"]
+WORLD = {"name": "easy", "goal_distance_m": 40.0, "max_slots": 100, "n_obstacles": 15}
+
+
+@pytest.fixture(scope="module")
+def shared_root(tmp_path_factory):
+    """One runs root for the module, so the encoder and controllers are built once."""
+    return tmp_path_factory.mktemp("runs")
+
+
+def run(shared_root, *args):
+    runner = CliRunner(env={"COLUMNS": "200", "WMCDT_RUNS_ROOT": str(shared_root)})
+    return runner.invoke(app, list(args))
+
+
+def episodes(shared_root, selector, budget):
+    path = shared_root / f"default/bc/budget={budget}/seed=0/eval-budget={budget}.mcap"
+    return read_topics(path, ["/step", "/episode"]).records
+
+
+def test_encoder_artifact_is_found_again_and_rebuilt_for_another_config(tmp_path):
+    encoder = {"name": "default", "variant": "td"}
+    pretrain = {"transitions": 400, "steps": 3}
+    first = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path)
+    again = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path)
+    other = pretrained_encoder(WORLD, encoder, pretrain, 1, 0.99, tmp_path)
+    assert first.built and not again.built and other.built
+    assert again.directory == first.directory != other.directory
+    for name, tensor in first.model.state_dict().items():
+        assert torch.equal(tensor, again.model.state_dict()[name])
+    lengths = first.code_lengths
+    assert lengths.shape == (256,) and np.sum(2.0 ** -lengths.astype(float)) <= 1 + 1e-12
+
+
+def test_encoder_pretraining_is_deterministic(tmp_path):
+    encoder, pretrain = {"name": "default"}, {"transitions": 400, "steps": 3}
+    a = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path / "a").model
+    b = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path / "b").model
+    assert all(torch.equal(t, b.state_dict()[k]) for k, t in a.state_dict().items())
+
+
+@pytest.mark.slow
+def test_bc_on_received_tokens_learns_the_easy_world(shared_root):
+    result = run(shared_root, "eval", "--budget", "96", "--episodes", "20", "method=bc", *TINY)
+    assert result.exit_code == 0, result.output
+    records = episodes(shared_root, "random", 96)
+    success = np.mean([e["success"] for e in records["/episode"]])
+    assert success >= 0.8, f"success {success:.2f}"
+    steps = records["/step"]
+    assert all(s["bits"] == 96 and sum(s["mask"]) == 12 for s in steps)
+    assert all(0 <= c < 256 for s in steps for c in s["codes"])
+    assert all(c == 0 for s in steps for c, m in zip(s["codes"], s["mask"], strict=True) if not m)
+    assert records["/episode"][0]["selector"] == "random"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("selector", ["fixed_topk", "saliency_topk", "confidence_topk", "all"])
+def test_every_selector_runs_within_the_budget(shared_root, selector):
+    budget = 64
+    result = run(shared_root, "eval", "--budget", str(budget), "--episodes", "2", "method=bc",
+                 f"selector={selector}", f"experiment_name={selector}", *TINY)
+    assert result.exit_code == 0, result.output
+    path = shared_root / f"{selector}/bc/budget={budget}/seed=0/eval-budget={budget}.mcap"
+    steps = read_topics(path, ["/step"]).records["/step"]
+    bits = {s["bits"] for s in steps}
+    assert bits == {256} if selector == "all" else max(bits) <= budget
+
+
+@pytest.mark.slow
+def test_report_labels_selectors_and_the_budget_ignoring_one(shared_root, tmp_path):
+    run(shared_root, "eval", "--budget", "64", "--episodes", "2", "method=bc", "selector=all",
+        "experiment_name=all", *TINY)
+    result = run(shared_root, "report", str(shared_root), "--out", str(tmp_path))
+    assert result.exit_code == 0, result.output
+    assert "all (ignores budget)" in (tmp_path / "report.md").read_text()
+
+
+def test_budget_below_one_token_is_refused(shared_root):
+    result = run(shared_root, "eval", "--budget", "4", "method=bc", *TINY)
+    assert result.exit_code == 2 and "fits no token" in result.stderr

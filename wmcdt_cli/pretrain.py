@@ -1,0 +1,109 @@
+"""Stage 1 of Algorithm 1: pretrain the semantic encoder once, share it as an artifact.
+
+The artifact lives in ``<runs_root>/artifacts/encoder/<key>/`` with the key a hash of everything
+that determines it (world and encoder configs, pretraining settings, seed, γ): every method that
+asks for the same encoder finds it again, a different config builds its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .artifacts import artifact_dir, write_identity
+from .semantics import (
+    SemanticEncoder,
+    collect_exploration_data,
+    encoder_params_from_dict,
+    entropy_code_lengths,
+    evaluate_encoder,
+    load_encoder,
+    save_encoder,
+    split_by_episode,
+    train_encoder,
+)
+from .world import UAVWorldEnv, world_params_from_dict
+
+
+@dataclass(frozen=True)
+class PretrainParams:
+    """Stage-1 settings (paper Table II: 5×10⁴ pretraining samples, batch 128, lr 3×10⁻⁴)."""
+
+    transitions: int = 50_000
+    steps: int = 2_000
+    batch_size: int = 128
+    lr: float = 3e-4
+    held_out_fraction: float = 0.1
+
+    def __post_init__(self):
+        if self.transitions < 2 or self.steps < 0 or self.batch_size < 1 or self.lr <= 0:
+            raise ValueError("pretrain needs transitions >= 2, steps >= 0, batch_size >= 1, lr > 0")
+        if not 0 < self.held_out_fraction < 1:
+            raise ValueError("pretrain.held_out_fraction must lie in (0, 1)")
+
+
+@dataclass(frozen=True)
+class EncoderArtifact:
+    model: SemanticEncoder
+    directory: Path
+    code_lengths: np.ndarray  # entropy-coded bits per code (256,), from the training codes
+    built: bool  # False when an existing artifact was loaded
+
+
+def encoder_identity(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
+                     gamma: float) -> dict:
+    return {"kind": "encoder/1", "world": world_cfg, "encoder": encoder_cfg,
+            "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
+
+
+def pretrained_encoder(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
+                       gamma: float, runs_root: Path,
+                       log: Callable[[str], None] = lambda _: None) -> EncoderArtifact:
+    """The stage-1 encoder for these configs: loaded if built before, else built and saved."""
+    identity = encoder_identity(world_cfg, encoder_cfg, pretrain_cfg, seed, gamma)
+    directory = artifact_dir(runs_root, "encoder", identity)
+    if (directory / "encoder.pt").is_file():
+        model, _ = load_encoder(directory / "encoder.pt")
+        return EncoderArtifact(model.eval(), directory,
+                               np.load(directory / "code_lengths.npy"), built=False)
+    params = encoder_params_from_dict(encoder_cfg)
+    settings = PretrainParams(**pretrain_cfg)
+    env = UAVWorldEnv(world_params_from_dict(world_cfg))
+    log(f"collecting {settings.transitions} exploration transitions")
+    data = collect_exploration_data(env, settings.transitions, seed, gamma)
+    train, held_out = split_by_episode(data, settings.held_out_fraction, seed)
+    torch.manual_seed(seed)
+    model = SemanticEncoder(params)
+    log(f"training the {params.variant} encoder for {settings.steps} updates")
+    history = train_encoder(model, train, settings.steps, settings.batch_size, settings.lr, seed)
+    model.eval()
+    evaluation = evaluate_encoder(model, held_out)
+    lengths = entropy_code_lengths(_code_counts(model, train, params.codebook_size))
+    _save(directory, identity, model, lengths, {"history": history, "held_out": evaluation,
+                                                "pretrain": asdict(settings)})
+    return EncoderArtifact(model, directory, lengths, built=True)
+
+
+@torch.no_grad()
+def _code_counts(model: SemanticEncoder, data: dict, codebook_size: int) -> np.ndarray:
+    counts = np.zeros(codebook_size, np.int64)
+    for start in range(0, len(data["image"]), 1024):
+        codes, _ = model.agent_tokens(torch.from_numpy(data["image"][start:start + 1024]),
+                                      torch.from_numpy(data["proprio"][start:start + 1024]))
+        counts += np.bincount(codes.numpy().ravel(), minlength=codebook_size)
+    return counts
+
+
+def _save(directory: Path, identity: dict, model, lengths, report: dict) -> None:
+    write_identity(directory, identity)
+    np.save(directory / "code_lengths.npy", lengths)
+    (directory / "pretrain.json").write_text(json.dumps(report, indent=1, default=float))
+    tmp = directory / "encoder.pt.tmp"
+    save_encoder(model, tmp, {"identity": identity})
+    os.replace(tmp, directory / "encoder.pt")  # last: its presence marks a complete artifact
