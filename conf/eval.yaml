@@ -26,7 +26,7 @@ pretrain:                  # stage 1 of Algorithm 1, shared by every method that
   lr: 0.0003
   held_out_fraction: 0.1
 runs_root: ${oc.env:WMCDT_RUNS_ROOT,runs}
-run_dir: ${runs_root}/${experiment_name}/${method.name}/budget=${budget}/seed=${seed}
+run_dir: ${runs_root}/${experiment_name}/${method.label}/budget=${budget}/seed=${seed}
 force: false               # overwrite an existing eval log in the run directory
 eval:
   episodes: 20
@@ -40,7 +40,7 @@ hydra:
     dir: ${run_dir}
   sweep:
     dir: ${runs_root}/${experiment_name}
-    subdir: ${method.name}/budget=${budget}/seed=${seed}
+    subdir: ${method.label}/budget=${budget}/seed=${seed}
   output_subdir: null      # the run directory holds our own config.yaml, not .hydra/
   job:
     chdir: false

@@ -34,8 +34,10 @@ def assert_one_line_error(result, *needles):
 def test_help_lists_the_commands_of_this_release(runner):
     result = invoke(runner, "--help")
     assert result.exit_code == 0
-    assert "eval" in result.output and "report" in result.output
-    assert "train" not in result.output and "civ-corr" not in result.output
+    commands = {line.split()[1] for line in result.output.splitlines()
+                if line.startswith("│ ") and len(line.split()) > 1}
+    assert {"eval", "report", "channel-map", "pretrain-encoder"} <= commands
+    assert "train" not in commands and "civ-corr" not in commands  # they arrive with their issues
 
 
 def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):

@@ -6,12 +6,13 @@ import pytest
 from hydra import compose
 from omegaconf import OmegaConf
 
-from wmcdt_cli.channel import CHANNELS, make_channel
+from wmcdt_cli.channel import CHANNELS
+from wmcdt_cli.evaluate import build_components
 from wmcdt_cli.launch import config_context, group_options
-from wmcdt_cli.methods import METHODS, make_agent
+from wmcdt_cli.methods import METHODS
 from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
 
-GROUPS = ("world", "channel", "method", "experiment")
+GROUPS = ("world", "channel", "method", "encoder", "selector", "experiment")
 
 
 @pytest.mark.parametrize("group", GROUPS)
@@ -21,11 +22,9 @@ def test_every_option_of_every_group_composes_and_builds(group):
     with config_context():
         for option in options:
             cfg = compose(config_name="eval", overrides=[f"{group}={option}"])
-            plain = OmegaConf.to_container(cfg, resolve=True)
-            world = world_params_from_dict(plain["world"])
-            UAVWorldEnv(world).reset(seed=0)
-            make_agent(plain["method"], world)
-            make_channel(plain["channel"], world)
+            world, agent, channel = build_components(cfg)  # the composition root's builder
+            UAVWorldEnv(world, channel=channel).reset(seed=0)
+            assert agent.name == cfg.method.name
 
 
 def test_registries_match_config_groups():
@@ -46,6 +45,9 @@ def test_run_dir_layout_and_report_config():
         cfg = compose(config_name="eval", overrides=["runs_root=R", "method=random", "budget=64",
                                                      "seed=3", "experiment=smoke"])
         assert cfg.run_dir == "R/smoke/random/budget=64/seed=3"
+        bc = compose(config_name="eval", overrides=["runs_root=R", "method=bc",
+                                                   "selector=saliency_topk"])
+        assert bc.run_dir == "R/default/bc-saliency_topk/budget=96/seed=0"
         assert cfg.world.name == "easy" and cfg.eval.episodes == 3
         report = compose(config_name="report", overrides=["runs_root=R"])
         assert report.out_dir == "R/report"

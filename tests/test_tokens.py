@@ -29,7 +29,7 @@ def run(shared_root, *args):
 
 
 def episodes(shared_root, selector, budget):
-    path = shared_root / f"default/bc/budget={budget}/seed=0/eval-budget={budget}.mcap"
+    path = shared_root / f"default/bc-{selector}/budget={budget}/seed=0/eval-budget={budget}.mcap"
     return read_topics(path, ["/step", "/episode"]).records
 
 
@@ -73,9 +73,9 @@ def test_bc_on_received_tokens_learns_the_easy_world(shared_root):
 def test_every_selector_runs_within_the_budget(shared_root, selector):
     budget = 64
     result = run(shared_root, "eval", "--budget", str(budget), "--episodes", "2", "method=bc",
-                 f"selector={selector}", f"experiment_name={selector}", *TINY)
+                 f"selector={selector}", *TINY)
     assert result.exit_code == 0, result.output
-    path = shared_root / f"{selector}/bc/budget={budget}/seed=0/eval-budget={budget}.mcap"
+    path = shared_root / f"default/bc-{selector}/budget={budget}/seed=0/eval-budget={budget}.mcap"
     steps = read_topics(path, ["/step"]).records["/step"]
     bits = {s["bits"] for s in steps}
     assert bits == {256} if selector == "all" else max(bits) <= budget
@@ -84,7 +84,7 @@ def test_every_selector_runs_within_the_budget(shared_root, selector):
 @pytest.mark.slow
 def test_report_labels_selectors_and_the_budget_ignoring_one(shared_root, tmp_path):
     run(shared_root, "eval", "--budget", "64", "--episodes", "2", "method=bc", "selector=all",
-        "experiment_name=all", *TINY)
+        *TINY)
     result = run(shared_root, "report", str(shared_root), "--out", str(tmp_path))
     assert result.exit_code == 0, result.output
     assert "all (ignores budget)" in (tmp_path / "report.md").read_text()

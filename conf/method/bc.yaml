@@ -1,5 +1,6 @@
 # Behaviour cloning of the oracle on the received tokens only (docs/tokens.md): no RL, no twin.
 name: bc
+label: bc-${selector.name}            # run directory name: one per selector
 demo_transitions: 20000        # oracle flights with action noise, labelled with the oracle's action
 train_steps: 3000
 batch_size: 128

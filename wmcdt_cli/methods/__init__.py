@@ -12,6 +12,7 @@ __all__ = ["METHODS", "Agent", "BcAgent", "MethodContext", "OracleAgent", "Packe
 
 def make_agent(config: dict, world, context: MethodContext | None = None):
     """The agent named by ``config["name"]``, built from its config slice, the world params and,
-    for methods that send tokens, the run context. Construction validates; ``prepare()`` loads."""
-    params = {k: v for k, v in config.items() if k != "name"}
+    for methods that send tokens, the run context. Construction validates; ``prepare()`` loads.
+    ``config["label"]`` names the run directory (``bc-<selector>``: one per selector)."""
+    params = {k: v for k, v in config.items() if k not in ("name", "label")}
     return METHODS[config["name"]](world=world, context=context, **params)
