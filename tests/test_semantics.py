@@ -98,8 +98,10 @@ def test_shapes_codes_and_bounded_tokens():
     assert z_e.shape == q.z_q.shape == (5, 32, 64)
     assert q.codes.shape == (5, 32) and q.codes.dtype == torch.int64
     assert int(q.codes.min()) >= 0 and int(q.codes.max()) <= 255
-    # LayerNorm without affine: every token has zero mean and norm √D.
-    torch.testing.assert_close(z_e.norm(dim=-1), torch.full((5, 32), 8.0), atol=1e-3, rtol=0)
+    # LayerNorm without affine: every token has zero mean and norm √D (LayerNorm's ε = 1e-5
+    # shortens tokens of small pre-norm variance by a few thousandths).
+    torch.testing.assert_close(z_e.norm(dim=-1), torch.full((5, 32), 8.0), atol=1e-2, rtol=0)
+    torch.testing.assert_close(z_e.mean(dim=-1), torch.zeros(5, 32), atol=1e-5, rtol=0)
     codes, vectors = model.agent_tokens(image, proprio)
     assert torch.equal(codes, q.codes) and torch.equal(vectors, model.codebook[codes])
     torch.testing.assert_close(q.z_q, model.codebook[q.codes])

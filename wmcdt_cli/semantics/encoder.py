@@ -51,8 +51,8 @@ class SemanticEncoder(nn.Module):
 
     f_ω: each CNN stage is a non-overlapping convolution + ELU; the last feature map is the
     grid_rows × grid_cols token grid, projected to D. The proprio vector (scaled by
-    ``proprio_scale``) modulates every token by FiLM, z ← z·(1 + γ(p)) + β(p), so that GPS/IMU
-    information reaches the server, which never sees the proprio vector itself. A LayerNorm
+    ``proprio_scale``) modulates every token by a scale-only FiLM, z ← z·(1 + γ(p)), so that
+    GPS/IMU information reaches the server, which never sees the proprio vector itself. A LayerNorm
     without affine parameters bounds each token: zero mean, norm √D (= 8).
 
     Heads, trained only in centralised training: ``predict_next`` = d_ω(z_t, a_t), an MLP over the
@@ -72,9 +72,11 @@ class SemanticEncoder(nn.Module):
             c_in = c_out
         self.stages = nn.ModuleList(stages)
         self.token_proj = nn.Linear(c_in, d)
-        self.film = nn.Sequential(
-            nn.Linear(p.proprio_dim, hidden), nn.ELU(), nn.Linear(hidden, 2 * d)
-        )
+        # Scale-only FiLM: an additive term β(p), shared by all 32 tokens of a frame, let the TD
+        # objective collapse every token of a frame onto one proprio-driven code (measured: 1.3
+        # distinct codes per frame with β, 7.9 without, at a lower TD loss), leaving selection
+        # nothing to choose between.
+        self.film = nn.Sequential(nn.Linear(p.proprio_dim, hidden), nn.ELU(), nn.Linear(hidden, d))
         self.register_buffer("proprio_scale", torch.tensor(p.proprio_scale, dtype=torch.float32))
         # N(0, 1) entries: a position vector is as long as a token, so positions stay separable.
         self.position_embedding = nn.Parameter(torch.randn(n, d))
@@ -114,8 +116,8 @@ class SemanticEncoder(nn.Module):
         for stage, k in zip(self.stages, p.cnn_patch_sizes, strict=True):
             x = F.elu(stage(space_to_depth(x, k)))
         x = self.token_proj(x.reshape(x.shape[0], p.num_tokens, -1))
-        gamma, beta = self.film(proprio / self.proprio_scale).unsqueeze(1).chunk(2, dim=-1)
-        return F.layer_norm(torch.addcmul(beta, x, 1 + gamma), (p.token_dim,))
+        gamma = self.film(proprio / self.proprio_scale).unsqueeze(1)
+        return F.layer_norm(x * (1 + gamma), (p.token_dim,))
 
     def forward(
         self, image: Tensor, proprio: Tensor, generator: torch.Generator | None = None
