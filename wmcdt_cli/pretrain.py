@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import __version__
 from .artifacts import artifact_dir, write_identity
 from .semantics import (
     SemanticEncoder,
@@ -58,8 +59,10 @@ class EncoderArtifact:
 
 def encoder_identity(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
                      gamma: float) -> dict:
-    return {"kind": "encoder/1", "world": world_cfg, "encoder": encoder_cfg,
-            "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
+    # ``kind`` is bumped whenever the encoder's architecture or training changes, so that an
+    # artifact built by older code is never picked up by newer code with the same config.
+    return {"kind": "encoder/2", "version": __version__, "world": world_cfg,
+            "encoder": encoder_cfg, "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
 
 
 def pretrained_encoder(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
