@@ -65,7 +65,9 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> Path:
 
 def _first_difference(old, new, prefix: str = "") -> str | None:
     if isinstance(old, dict) and isinstance(new, dict):
-        for key in sorted(set(old) | set(new)):
+        # A component's ``name`` first: "channel.name: 'uav_fading' -> 'fixed_per'" says more
+        # than the first parameter the two components do not share.
+        for key in sorted(set(old) | set(new), key=lambda k: (k != "name", k)):
             found = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
             if found:
                 return found
