@@ -56,15 +56,12 @@ class Agent(Protocol):
     def prepare(self, log) -> None:
         """Load or build what the method needs before its first episode (artifacts)."""
 
-    def reset(self, info: dict[str, Any], seed: int) -> Any:
-        raise NotImplementedError("reset(info, seed) -> state")
+    def reset(self, info: dict[str, Any], seed: int) -> Any: ...
 
-    def packet(self, state: Any, obs: dict) -> tuple[Any, Packet | None]:
-        raise NotImplementedError("packet(state, obs) -> (state, Packet | None)")
+    def packet(self, state: Any, obs: dict) -> tuple[Any, Packet | None]: ...
 
     def act(self, state: Any, obs: dict, info: dict[str, Any],
-            reception: Any = None) -> tuple[Any, np.ndarray, dict]:
-        raise NotImplementedError("act(state, obs, info, reception) -> (state, action, metrics)")
+            reception: Any = None) -> tuple[Any, np.ndarray, dict]: ...
 
 
 class RandomAgent:
