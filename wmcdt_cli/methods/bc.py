@@ -166,16 +166,12 @@ def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
     """Codes (B, N) and, if a selector needs them, saliency or confidence scores (B, N)."""
     with torch.no_grad():
         z_e = encoder.encode(image, proprio)
-        quantized = encoder.quantizer(z_e) if needs == "saliency" else None
-        codes = nearest_codes(z_e, encoder.codebook) if quantized is None else quantized.codes
-    if needs == "saliency":
-        scores = saliency(encoder, quantized.z_q)
-    elif needs == "confidence":
-        with torch.no_grad():
-            scores = confidence(z_e, encoder.codebook, temperature)
-    else:
-        return codes.numpy(), None
-    return codes.numpy(), scores.detach().numpy()
+        codes = nearest_codes(z_e, encoder.codebook)
+        if needs == "confidence":
+            return codes.numpy(), confidence(z_e, encoder.codebook, temperature).numpy()
+    if needs == "saliency":  # at z_q = e_{k_n}, the tokens the server would get
+        return codes.numpy(), saliency(encoder, encoder.codebook[codes]).detach().numpy()
+    return codes.numpy(), None
 
 
 # ---------------------------------------------------------------- training and the artifact
