@@ -5,9 +5,10 @@ defaults:
   - _self_
   - world: default
   - channel: uav_fading
-  - method: oracle
   - encoder: default
   - selector: random
+  - twin: default
+  - method: oracle        # after selector: a method may choose its own default selector
   - experiment: default
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
@@ -33,6 +34,15 @@ eval:
   # Episode i is played on env seed seed_base + i for every method, budget and seed, so that
   # rows of a report compare the same worlds.
   seed_base: 1000000
+  # Evaluate the trained controller with another selector than the one it was trained with
+  # (e.g. eval.selector=random); the log is then eval-budget=<U>-selector=<name>.mcap.
+  selector: null
+train:                     # `wmcdt train` (learned methods); the CPU preset, < 1 h on 2 cores
+  env_steps: 100000
+  eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)
+  eval_episodes: 10        # on env seeds eval.seed_base + i, at the run's budget
+  checkpoint_every: 25000
+  threads: 1               # torch threads of one training process
 progress: true
 
 hydra:

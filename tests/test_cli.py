@@ -37,7 +37,7 @@ def test_help_lists_the_commands_of_this_release(runner):
     commands = {line.split()[1] for line in result.output.splitlines()
                 if line.startswith("│ ") and len(line.split()) > 1}
     assert {"eval", "report", "channel-map", "pretrain-encoder"} <= commands
-    assert "train" not in commands and "civ-corr" not in commands  # they arrive with their issues
+    assert "civ-corr" not in commands  # it arrives with its issue
 
 
 def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):
@@ -50,7 +50,7 @@ def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):
     episodes, steps = log.records["/episode"], log.records["/step"]
     assert [e["episode"] for e in episodes] == [0, 1]
     assert len(steps) == sum(e["length"] for e in episodes)
-    assert episodes[-1]["env_steps"] == len(steps)
+    assert all(e["env_steps"] == 0 for e in episodes)  # eval: the steps the policy trained for
     assert all(s["mask"] == [0] * 32 and s["per"] is None and s["bits"] == 0 for s in steps)
     assert {e["env_seed"] for e in episodes} == {1_000_000, 1_000_001}
     assert "success rate" in result.output and "return per kbit" in result.output

@@ -12,7 +12,7 @@ from wmcdt_cli.launch import config_context, group_options
 from wmcdt_cli.methods import METHODS
 from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
 
-GROUPS = ("world", "channel", "method", "encoder", "selector", "experiment")
+GROUPS = ("world", "channel", "method", "encoder", "selector", "twin", "experiment")
 
 
 @pytest.mark.parametrize("group", GROUPS)
@@ -59,6 +59,8 @@ def test_group_defaults_equal_the_parameter_dataclasses():
 
     from wmcdt_cli.channel.fixed_per import FixedPerParams
     from wmcdt_cli.channel.uav_fading import UavFadingParams
+    from wmcdt_cli.methods.wmcdt import WmcdtParams
+    from wmcdt_cli.twin import TwinParams
     from wmcdt_cli.world import WorldParams
 
     def plain(value):
@@ -73,3 +75,9 @@ def test_group_defaults_equal_the_parameter_dataclasses():
             assert cfg == {k: plain(v) for k, v in dataclasses.asdict(params).items()}
         world = OmegaConf.to_container(compose(config_name="eval")["world"])
         assert world_params_from_dict(world) == WorldParams()
+        twin = OmegaConf.to_container(compose(config_name="eval")["twin"])
+        assert twin == dataclasses.asdict(TwinParams())
+        wmcdt = OmegaConf.to_container(compose(config_name="eval", overrides=["method=wmcdt"])[
+            "method"], resolve=True)
+        assert wmcdt.pop("name") == "wmcdt" and wmcdt.pop("label") == "wmcdt-civ"
+        assert wmcdt == dataclasses.asdict(WmcdtParams())

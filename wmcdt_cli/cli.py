@@ -111,6 +111,60 @@ def eval_command(
     run_hydra("eval", _eval_task, [*flags, *overrides], prog="wmcdt eval")
 
 
+def _train_task(cfg: DictConfig) -> None:
+    from .progress import TrainProgress, print_summary
+    from .train import train
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    console = Console(stderr=True)
+    title = f"{cfg.method.label} · budget {cfg.budget} bits/slot · seed {cfg.seed}"
+    interactive = hydra_cfg.mode == RunMode.RUN and bool(cfg.progress)
+    progress = TrainProgress(int(cfg.train.env_steps), title, console) if interactive else None
+    try:
+        result = train(cfg, run_dir, progress, log=console.print)
+    except UserError as exc:
+        fail(str(exc))
+    finally:
+        if progress is not None:
+            progress.close()
+    out = Console()
+    if result.finished_before:
+        out.print(f"{run_dir} already holds this run, trained for {result.env_steps} env steps; "
+                  "raise train.env_steps to continue it", soft_wrap=True)
+        return
+    if result.last_eval:
+        print_summary(out, f"{title} · eval after {result.env_steps} env steps",
+                      result.last_eval)
+    out.print(f"checkpoint: {run_dir / 'checkpoint.pt'}", soft_wrap=True)
+
+
+@app.command("train", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def train_command(
+    ctx: typer.Context,
+    budget: Annotated[int | None, typer.Option(help="Per-slot uplink budget U_t in bits.")] = None,
+    steps: Annotated[int | None, typer.Option(help="Env steps to train for.")] = None,
+) -> None:
+    """Train a learned method ([bold]method=wmcdt[/] by default), resuming its checkpoint."""
+    from .train import train_preflight
+
+    try:
+        flags, overrides = split_args(list(ctx.args))
+        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+            overrides.insert(0, "method=wmcdt")
+        if budget is not None:
+            overrides.append(f"budget={budget}")
+        if steps is not None:
+            if steps < 1:
+                raise UserError(f"--steps {steps}; train for at least 1 env step")
+            overrides.append(f"train.env_steps={steps}")
+        for cfg in compose_checked("eval", overrides):
+            train_preflight(cfg, Path(cfg.run_dir))
+    except UserError as exc:
+        fail(str(exc))
+    run_hydra("eval", _train_task, [*flags, *overrides], prog="wmcdt train")
+
+
 def _pretrain_task(cfg: DictConfig) -> None:
     from omegaconf import OmegaConf
 

@@ -41,8 +41,9 @@ class EvalResult:
     reused: bool = False  # the same evaluation was already complete on disk
 
 
-def eval_log_name(budget: int) -> str:
-    return f"eval-budget={budget}.mcap"
+def eval_log_name(budget: int, selector: str | None = None) -> str:
+    return f"eval-budget={budget}.mcap" if not selector else \
+        f"eval-budget={budget}-selector={selector}.mcap"
 
 
 def package_versions() -> dict[str, str]:
@@ -60,8 +61,9 @@ def agent_seed(seed: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
 
 
-def build_components(cfg: DictConfig):
-    """World params, agent and channel of ``cfg``; an invalid slice raises UserError."""
+def build_components(cfg: DictConfig, run_dir: Path | None = None):
+    """World params, agent and channel of ``cfg``; an invalid slice raises UserError.
+    ``run_dir`` is where a learned method finds (or keeps) its checkpoints."""
     def plain(node):
         return OmegaConf.to_container(node, resolve=True)
 
@@ -69,13 +71,29 @@ def build_components(cfg: DictConfig):
         world = world_params_from_dict(plain(cfg.world))
         context = MethodContext(
             world=plain(cfg.world), encoder=plain(cfg.encoder), pretrain=plain(cfg.pretrain),
-            selector=plain(cfg.selector), budget=int(cfg.budget), seed=int(cfg.seed),
-            gamma=float(cfg.gamma), runs_root=Path(cfg.runs_root), coding=str(cfg.tokens.coding))
+            selector=_eval_selector(cfg), budget=int(cfg.budget), seed=int(cfg.seed),
+            gamma=float(cfg.gamma), runs_root=Path(cfg.runs_root), coding=str(cfg.tokens.coding),
+            twin=plain(cfg.twin), run_dir=run_dir)
         agent = make_agent(plain(cfg.method), world, context)
         channel = make_channel(plain(cfg.channel), world)
     except (ValueError, TypeError) as exc:
         raise UserError(f"invalid configuration: {exc}") from exc
     return world, agent, channel
+
+
+def _eval_selector(cfg: DictConfig) -> dict:
+    """The selector slice, or ``eval.selector``'s default config when one is given."""
+    name = cfg.eval.get("selector") if "eval" in cfg else None
+    if not name:
+        return OmegaConf.to_container(cfg.selector, resolve=True)
+    from importlib.resources import files
+
+    folder = files("wmcdt_cli.conf") / "selector"
+    options = sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+    if name not in options:
+        raise ValueError(f"eval.selector={name!r} is not a selector; available: "
+                         f"{', '.join(options)}")
+    return yaml.safe_load((folder / f"{name}.yaml").read_text())
 
 
 def preflight(cfg: DictConfig, run_dir: Path):
@@ -89,7 +107,12 @@ def preflight(cfg: DictConfig, run_dir: Path):
         raise UserError(f"budget={cfg.budget} is negative; give the per-slot budget in bits >= 0")
     if int(cfg.eval.episodes) < 1:
         raise UserError(f"eval.episodes={cfg.eval.episodes}; evaluate at least 1 episode")
-    components = build_components(cfg)
+    components = build_components(cfg, run_dir)
+    if hasattr(components[1], "check_trained"):  # a learned method evaluates its checkpoint
+        try:
+            components[1].check_trained()
+        except ValueError as exc:
+            raise UserError(str(exc)) from exc
     check_writable(run_dir)
     check_run_dir(run_dir, cfg, force=bool(cfg.force))
     finished_result(cfg, run_dir)
@@ -102,7 +125,7 @@ def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
     Re-running a finished evaluation is a no-op, so a sweep or the quickstart can be repeated;
     ``--force`` replaces the log instead.
     """
-    final = run_dir / eval_log_name(int(cfg.budget))
+    final = run_dir / eval_log_name(int(cfg.budget), cfg.eval.selector)
     if cfg.force or not final.exists():
         return None
     log = read_topics(final, ["/episode"])
@@ -127,7 +150,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
         return done
     agent.prepare(log=log)
     claim_run_dir(run_dir, cfg, force=bool(cfg.force))
-    final = run_dir / eval_log_name(int(cfg.budget))
+    final = run_dir / eval_log_name(int(cfg.budget), cfg.eval.selector)
     path = final.with_name(final.name + ".partial") if final.exists() else final
     path.unlink(missing_ok=True)
     clock = _SlotClock(world.slot_s)
@@ -135,6 +158,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
                 "versions": package_versions()}
     sinks = [McapSink(path, metadata, clock=clock), *([progress] if progress else [])]
     env, episodes = UAVWorldEnv(world, channel=channel), []
+    policy_steps = int(getattr(agent, "trained_steps", 0))  # what a learned method was trained for
     with RunLog(sinks) as log:
         for i in range(int(cfg.eval.episodes)):
             spec = EpisodeSpec(
@@ -142,8 +166,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
                 mode="eval", method=agent.name, selector=agent.selector_name,
                 budget=int(cfg.budget), seed=int(cfg.seed),
                 gamma=float(cfg.gamma), n_tokens=int(cfg.tokens.n))
-            episodes.append(run_episode(env, agent, clock.counting(log), spec,
-                                        clock.slots))
+            episodes.append(run_episode(env, agent, clock.counting(log), spec, policy_steps))
     if path != final:
         os.replace(path, final)
     return EvalResult(final, episodes)

@@ -5,8 +5,9 @@ The loop owns no files: it hands each record to ``log.write(topic, record)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -29,10 +30,26 @@ class EpisodeSpec:
     n_tokens: int
 
 
-def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str, Any]:
+class Slot(NamedTuple):
+    """One slot as training sees it: o_t, the packet and what arrived, a_t, r_t, o_{t+1}."""
+
+    obs: dict
+    packet: Any
+    reception: Any
+    action: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    next_obs: dict
+
+
+def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
+                on_slot: Callable[[Slot], None] | None = None) -> dict[str, Any]:
     """Play one episode to its end; returns the ``/episode`` record (also written to ``log``).
 
-    ``env_steps`` is the run's step counter before this episode. The packet of slot t is sent
+    ``env_steps`` is the run's env-step counter before this episode; a ``train`` episode logs
+    the counter at its end, an ``eval`` episode the counter of the policy it evaluates.
+    ``on_slot`` (training) sees every slot after the world has stepped. The packet of slot t is sent
     over ``env``'s uplink at the pose where o_t was observed, before a_t is applied; a method
     that sends nothing still logs the link's SNR and LoS state there.
     """
@@ -49,8 +66,12 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str,
             reception = Reception.silent(spec.n_tokens, **info["link"])
         state, action, _ = agent.act(state, obs, info, reception if packet is not None else None)
         bits = packet.bits if packet is not None else 0
+        previous = obs
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+        if on_slot is not None:
+            on_slot(Slot(previous, packet, reception if packet is not None else None, action,
+                         float(reward), bool(terminated), bool(truncated), obs))
         pose = info["pose"]
         log.write("/step", {
             "episode": spec.episode, "t": totals.length, "x": pose["x"], "y": pose["y"],
@@ -68,7 +89,8 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int) -> dict[str,
         "episode": spec.episode, "mode": spec.mode, "method": spec.method,
         "selector": spec.selector,
         "budget": spec.budget, "seed": spec.seed, "env_seed": spec.env_seed,
-        "env_steps": env_steps + totals.length, **totals.record(), "gamma": spec.gamma,
+        "env_steps": env_steps + (totals.length if spec.mode == "train" else 0),
+        **totals.record(), "gamma": spec.gamma,
         "success": bool(info["success"]), "collision": bool(info["collision"]),
         "truncated": bool(truncated),
     }  # fmt: skip

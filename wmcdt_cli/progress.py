@@ -41,6 +41,31 @@ class ProgressSink:
         self._progress.stop()
 
 
+class TrainProgress:
+    """The live line of ``wmcdt train``: a bar over env steps with the trainer's status text.
+
+    Off a terminal (CI logs) it prints the status once every ``every`` env steps instead.
+    """
+
+    def __init__(self, total: int, description: str, console: Console, every: int = 5_000):
+        self._console, self._every, self._printed = console, every, 0
+        self._progress = Progress(TextColumn("{task.description}"), BarColumn(),
+                                  MofNCompleteColumn(), TextColumn("{task.fields[status]}"),
+                                  TimeRemainingColumn(), console=console,
+                                  disable=not console.is_terminal)
+        self._task = self._progress.add_task(description, total=total, status="")
+        self._progress.start()
+
+    def update(self, env_steps: int, status: str) -> None:
+        self._progress.update(self._task, completed=env_steps, status=status)
+        if not self._console.is_terminal and env_steps // self._every > self._printed:
+            self._printed = env_steps // self._every
+            self._console.print(status)
+
+    def close(self) -> None:
+        self._progress.stop()
+
+
 def summary_rows(episodes: Sequence[dict]) -> list[tuple[str, str]]:
     """(label, value) pairs of the eval summary; return-per-kbit is "—" when no bit was sent."""
     n = len(episodes)

@@ -32,6 +32,16 @@ class PretrainSchema:
 class EvalLoopSchema:
     episodes: int = 20
     seed_base: int = 1_000_000
+    selector: str | None = None
+
+
+@dataclass
+class TrainLoopSchema:
+    env_steps: int = 100_000
+    eval_every: int = 10_000
+    eval_episodes: int = 10
+    checkpoint_every: int = 25_000
+    threads: int = 1
 
 
 @dataclass
@@ -46,12 +56,14 @@ class EvalSchema:
     run_dir: str = MISSING
     force: bool = False
     eval: EvalLoopSchema = field(default_factory=EvalLoopSchema)
+    train: TrainLoopSchema = field(default_factory=TrainLoopSchema)
     progress: bool = True
     world: Any = MISSING
     channel: Any = MISSING
     method: Any = MISSING
     encoder: Any = MISSING
     selector: Any = MISSING
+    twin: Any = MISSING
 
 
 @dataclass

@@ -119,6 +119,17 @@ class ReportResult:
     files: list[Path]
 
 
+TRAINING_LOG = "train-part="
+
+
+def final_evaluations(episodes: pl.DataFrame) -> pl.DataFrame:
+    """Drop the periodic evaluations logged during training (``train-part=*.mcap``): they are
+    learning-curve points of many policies, not the final evaluation that ``wmcdt eval`` logs."""
+    during_training = pl.col("file").str.contains(TRAINING_LOG, literal=True) & (
+        pl.col("mode") == "eval")
+    return episodes.filter(~during_training)
+
+
 def write_report(paths: Iterable[Path], out_dir: Path, console: Console) -> ReportResult:
     """Reduce every log under ``paths`` into ``out_dir``/report.md and report.csv.
 
@@ -130,7 +141,7 @@ def write_report(paths: Iterable[Path], out_dir: Path, console: Console) -> Repo
     episodes, problems = load_episodes(files)
     if not files:
         problems.append(f"no .mcap files found in {', '.join(map(str, paths)) or 'no paths'}")
-    summary = summarise(episodes)
+    summary = summarise(final_evaluations(episodes))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     markdown, csv = out_dir / "report.md", out_dir / "report.csv"

@@ -3,11 +3,12 @@
 from .base import Agent, MethodContext, Packet, RandomAgent
 from .bc import BcAgent
 from .oracle import OracleAgent
+from .wmcdt import WmcdtAgent
 
-METHODS = {"oracle": OracleAgent, "random": RandomAgent, "bc": BcAgent}
+METHODS = {"oracle": OracleAgent, "random": RandomAgent, "bc": BcAgent, "wmcdt": WmcdtAgent}
 
 __all__ = ["METHODS", "Agent", "BcAgent", "MethodContext", "OracleAgent", "Packet", "RandomAgent",
-           "make_agent"]
+           "WmcdtAgent", "make_agent"]
 
 
 def make_agent(config: dict, world, context: MethodContext | None = None):

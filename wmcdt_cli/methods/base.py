@@ -13,7 +13,8 @@ import numpy as np
 class MethodContext:
     """What a method that sends tokens needs beyond its own config slice: the config slices of
     the world, encoder, stage-1 pretraining and selector, the run's budget, seed and γ, where
-    artifacts are kept, and how token lengths are coded (``fixed`` | ``entropy``)."""
+    artifacts are kept, how token lengths are coded (``fixed`` | ``entropy``), and for learned
+    methods the twin's slice and the run directory that holds their checkpoints."""
 
     world: dict
     encoder: dict
@@ -24,6 +25,8 @@ class MethodContext:
     gamma: float
     runs_root: Path
     coding: str = "fixed"
+    twin: dict | None = None  # the digital twin's slice, for methods that learn one
+    run_dir: Path | None = None  # where a learned method keeps its checkpoints
 
 
 @dataclass(frozen=True)

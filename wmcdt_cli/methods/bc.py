@@ -113,6 +113,9 @@ class BcAgent:
         self.world, self.context = world, context
         self.selector = selector_from_dict(context.selector)
         self.selector_name = self.selector.kind
+        if self.selector.learned:
+            raise ValueError(f"selector {self.selector.kind} is a learned gate; use it with "
+                             "method=wmcdt, or pick a non-learned selector for method=bc")
         encoder_params = encoder_params_from_dict(context.encoder)
         self.budget = context.budget
         self.fixed = np.full(encoder_params.num_tokens, encoder_params.code_bits, np.int64)

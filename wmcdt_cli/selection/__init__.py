@@ -1,6 +1,8 @@
 """Token selection under the per-slot bit budget (paper Sec. IV-E; DESIGN 3.6)."""
 
 from .budget import fit_budget, max_tokens, packet_bits
+from .civ import LEARNED, Gate, gate_priority, reverse_prune, twin_returns
 from .selectors import Selector, selector_from_dict
 
-__all__ = ["Selector", "fit_budget", "max_tokens", "packet_bits", "selector_from_dict"]
+__all__ = ["LEARNED", "Gate", "Selector", "fit_budget", "gate_priority", "max_tokens",
+           "packet_bits", "reverse_prune", "selector_from_dict", "twin_returns"]

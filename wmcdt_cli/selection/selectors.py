@@ -1,4 +1,7 @@
-"""Non-learned token selectors: each ranks the candidate tokens; ``fit_budget`` decides.
+"""Token selectors: each ranks the candidate tokens; ``fit_budget`` decides.
+
+The learned kinds (``civ`` and its ablations, ``selection.civ.LEARNED``) rank by the gate's
+probabilities p_{t,n}, which the method that trains the gate supplies as ``scores``.
 
 ``all`` is the exception: it sends every token whatever the budget, for diagnostics only, and
 says so (``ignores_budget``) so that reports can label its rows.
@@ -11,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .budget import fit_budget
+from .civ import LEARNED, gate_priority
 
 
 def _centre_out(rows: int, cols: int) -> tuple[int, ...]:
@@ -22,7 +26,8 @@ def _centre_out(rows: int, cols: int) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class Selector:
-    """``kind``: random | fixed_topk | saliency_topk | confidence_topk | all.
+    """``kind``: random | fixed_topk | saliency_topk | confidence_topk | all, or a learned
+    kind: civ | no_civ | myopic_voi | no_per_bit | no_reverse_pruning.
 
     ``positions`` (fixed_topk): token positions in priority order; empty = centre-out order of
     the 4 × 8 patch grid. ``needs``: the score this selector ranks by, if any.
@@ -33,7 +38,7 @@ class Selector:
     grid_rows: int = 4
     grid_cols: int = 8
 
-    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "all")
+    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "all", *LEARNED)
 
     def __post_init__(self):
         if self.kind not in self.KINDS:
@@ -45,7 +50,13 @@ class Selector:
 
     @property
     def needs(self) -> str | None:
+        if self.learned:
+            return "gate"
         return {"saliency_topk": "saliency", "confidence_topk": "confidence"}.get(self.kind)
+
+    @property
+    def learned(self) -> bool:
+        return self.kind in LEARNED
 
     @property
     def ignores_budget(self) -> bool:
@@ -59,6 +70,10 @@ class Selector:
             return np.ones(n, np.int8)
         if self.kind == "random":
             priority = rng.random(n)
+        elif self.learned:
+            if scores is None:
+                raise ValueError(f"selector {self.kind} needs the gate's probabilities")
+            priority = gate_priority(scores)
         elif self.kind == "fixed_topk":
             order = self.positions or _centre_out(self.grid_rows, self.grid_cols)
             priority = np.full(n, -np.inf)

@@ -1,0 +1,15 @@
+# The RSSM digital twin (docs/wmcdt.md); every field of wmcdt_cli.twin.TwinParams.
+# Variants for the paper's dynamics ablation: twin.variant=rssm (default) | mbpo_latent |
+# deterministic | no_stochastic | no_recurrent | one_step.
+variant: rssm
+deter_dim: 128
+stoch_dim: 32
+hidden_dim: 128
+min_std: 0.1
+free_nats: 1.0             # DreamerV3 free bits, summed over the latent
+kl_dynamics: 0.5           # KL(sg(q) || p)
+kl_representation: 0.1     # KL(q || sg(p))
+decoder_weight: 1.0
+reward_weight: 1.0
+continue_weight: 1.0
+submask_fraction: 0.5      # training slots whose received mask is a random subset of all N

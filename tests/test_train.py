@@ -1,0 +1,152 @@
+"""`wmcdt train` end to end on a tiny preset: logs, checkpoints, resume, eval, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from wmcdt_cli.cli import app
+from wmcdt_cli.runlog import read_topics
+
+from .test_cli import assert_one_line_error
+
+# A few hundred env steps on the easy world with a toy-sized stage 1: the machinery, not skill.
+TINY = ["world=easy", "pretrain.transitions=600", "pretrain.steps=10", "train.env_steps=240",
+        "train.eval_every=120", "train.eval_episodes=1", "train.checkpoint_every=120",
+        "method.prefill_steps=64", "method.sequence_length=16", "method.batch_size=4",
+        "method.train_every=16", "method.imagine_starts=16", "method.gate_batch=2",
+        "method.gate_every=1", "method.encoder_every=1", "method.encoder_batch=8",
+        "progress=false"]
+RUN = Path("default/wmcdt-civ/budget=96/seed=0")
+
+
+def invoke(runner, *args):
+    return runner.invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One tiny training run shared by the tests that only read it."""
+    from typer.testing import CliRunner
+
+    root = tmp_path_factory.mktemp("train") / "runs"
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1", "WMCDT_RUNS_ROOT": str(root)})
+    result = invoke(runner, "train", *TINY)
+    assert result.exit_code == 0, result.output
+    return runner, root, result
+
+
+def test_train_writes_logs_checkpoints_and_the_final_summary(trained):
+    _, root, result = trained
+    run = root / RUN
+    assert (run / "checkpoint.pt").is_file() and (run / "model.pt").is_file()
+    parts = sorted(run.glob("train-part=*.mcap"))
+    assert len(parts) >= 2  # a new part after each intermediate checkpoint
+    records = {"/episode": [], "/train": []}
+    for part in parts:
+        log = read_topics(part, ["/episode", "/train"])
+        assert log.complete, log.problem
+        for topic in records:
+            records[topic] += log.records[topic]
+    train = [e for e in records["/episode"] if e["mode"] == "train"]
+    evals = [e for e in records["/episode"] if e["mode"] == "eval"]
+    assert train and evals and records["/train"]
+    assert train[-1]["env_steps"] >= 240
+    assert {e["env_steps"] for e in evals} >= {0}  # the untrained policy is evaluated first
+    assert all(e["method"] == "wmcdt" and e["selector"] == "civ" for e in train)
+    first = records["/train"][0]
+    for key in ("twin/loss", "twin/kl", "control/actor", "control/critic", "train/alpha",
+                "train/ratio", "train/update_ms", "selector/bce", "encoder/loss"):
+        assert key in first or any(key in r for r in records["/train"]), key
+    assert "eval after" in result.output and "checkpoint:" in result.output
+
+
+def test_a_finished_run_is_not_trained_again_and_more_steps_resume_it(trained):
+    runner, root, _ = trained
+    again = invoke(runner, "train", *TINY)
+    assert again.exit_code == 0 and "already holds this run" in again.output
+    more = invoke(runner, "train", *TINY, "--steps", "300")
+    assert more.exit_code == 0, more.output
+    state = torch.load(root / RUN / "checkpoint.pt", weights_only=False)
+    assert state["env_steps"] >= 300
+
+
+def test_eval_uses_the_trained_weights(trained):
+    runner, root, _ = trained
+    result = invoke(runner, "eval", "--budget", "96", "--episodes", "2", "method=wmcdt",
+                    *[o for o in TINY if not o.startswith("progress")], "progress=false")
+    assert result.exit_code == 0, result.output
+    log = read_topics(root / RUN / "eval-budget=96.mcap", ["/episode", "/step"])
+    episodes = log.records["/episode"]
+    assert len(episodes) == 2 and all(e["env_steps"] >= 240 for e in episodes)
+    assert all(s["bits"] <= 96 for s in log.records["/step"])
+    swapped = invoke(runner, "eval", "--budget", "96", "--episodes", "1", "method=wmcdt",
+                     *TINY, "eval.selector=random")
+    assert swapped.exit_code == 0, swapped.output
+    log = read_topics(root / RUN / "eval-budget=96-selector=random.mcap", ["/episode"])
+    assert log.records["/episode"][0]["selector"] == "random"
+
+
+def test_training_is_deterministic(tmp_path, runner, monkeypatch):
+    outputs = []
+    for name in ("a", "b"):
+        monkeypatch.setenv("WMCDT_RUNS_ROOT", str(tmp_path / name))
+        result = invoke(runner, "train", *TINY, "train.env_steps=100", "method.prefill_steps=48")
+        assert result.exit_code == 0, result.output
+        run = tmp_path / name / RUN
+        records = []
+        for part in sorted(run.glob("train-part=*.mcap")):
+            log = read_topics(part, ["/episode", "/train"])
+            records.append(log.records["/episode"])
+            records.append([{k: v for k, v in r.items() if not k.endswith("_ms")}
+                            for r in log.records["/train"]])
+        outputs.append(records)
+    assert outputs[0] == outputs[1]
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--budget", "4"], ["budget=4", "fits no token"]),
+    (["twin.variant=gru"], ["twin.variant"]),
+    (["method=oracle"], ["not trained by `wmcdt train`"]),
+    (["method.price_mode=sometimes"], ["price_mode"]),
+    (["train.env_steps=0"], ["train.env_steps"]),
+])
+def test_bad_training_input_is_one_line(runner, runs_root, args, needles):
+    assert_one_line_error(invoke(runner, "train", *TINY, *args), *needles)
+    assert not runs_root.exists() or not any(runs_root.rglob("*.mcap"))
+
+
+def test_eval_without_a_trained_model_says_so(runner, runs_root):
+    result = invoke(runner, "eval", "--budget", "96", "method=wmcdt", *TINY)
+    assert_one_line_error(result, "no trained WM-CDT", "wmcdt train")
+
+
+def test_corrupt_checkpoint_and_changed_config_are_refused(runner, runs_root):
+    run = runs_root / RUN
+    run.mkdir(parents=True)
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    assert_one_line_error(invoke(runner, "train", *TINY), "checkpoint", "unreadable")
+    assert (run / "checkpoint.pt").read_bytes() == b"not a checkpoint"  # nothing overwritten
+    (run / "checkpoint.pt").unlink()
+    (run / "config.yaml").write_text("seed: 0\nbudget: 64\n")
+    assert_one_line_error(invoke(runner, "train", *TINY), "different configuration")
+
+
+def test_a_nan_loss_stops_with_one_line_and_keeps_the_last_checkpoint(runner, runs_root,
+                                                                       monkeypatch):
+    from wmcdt_cli.methods import wmcdt_learn
+
+    real, calls = wmcdt_learn.twin_loss, []
+
+    def poisoned(twin, batch):
+        loss, metrics, states = real(twin, batch)
+        calls.append(1)
+        return (loss * float("nan") if len(calls) > 8 else loss), metrics, states
+
+    monkeypatch.setattr(wmcdt_learn, "twin_loss", poisoned)
+    result = invoke(runner, "train", *TINY)
+    assert_one_line_error(result, "twin loss is nan", "last good checkpoint")
+    state = torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)
+    assert 120 <= state["env_steps"] < 240

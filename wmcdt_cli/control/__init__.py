@@ -1,0 +1,16 @@
+"""Control in imagination (DESIGN 3.5, paper Sec. IV-D): returns, actor-critic, price."""
+
+from .actor_critic import (
+    Actor,
+    ControlParams,
+    Critic,
+    ImaginationAC,
+    ReturnScale,
+    gaussian_entropy,
+    imagine,
+)
+from .returns import dinkelbach_price, discounted_return, lambda_return
+
+__all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
+           "dinkelbach_price", "discounted_return", "gaussian_entropy", "imagine",
+           "lambda_return"]

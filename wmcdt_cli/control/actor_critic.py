@@ -1,0 +1,172 @@
+"""Actor π²_θ and critic V_ψ on the twin state [h, u], trained in imagination (DESIGN 3.5).
+
+The actor's gradient is taken through the twin's differentiable dynamics and reward head
+(DreamerV1/2 for continuous actions), on λ-returns of the shaped reward r̃ = r̂ − α ℓ(c)
+(paper eq. sr), normalised by DreamerV3's percentile return scale; the critic regresses the
+λ-returns computed with a slow (EMA) copy of itself.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from ..twin import RSSM, TwinState
+from .returns import lambda_return
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Imagination actor-critic settings (paper Table II: H = 10, λ = 0.95, hidden 128)."""
+
+    horizon: int = 10
+    lam: float = 0.95
+    hidden_dim: int = 128
+    entropy: float = 3e-4  # β of the entropy bonus, on normalised returns
+    min_std: float = 0.1
+    max_std: float = 1.0
+    critic_ema: float = 0.02  # per update, slow critic ← (1 − τ) slow + τ critic
+    scale_rate: float = 0.01  # EMA rate of the P95 − P5 return range
+
+    def __post_init__(self):
+        if self.horizon < 1 or not 0 <= self.lam <= 1 or self.entropy < 0:
+            raise ValueError("control needs horizon >= 1, 0 <= lam <= 1, entropy >= 0")
+        if not 0 < self.min_std <= self.max_std:
+            raise ValueError("control needs 0 < min_std <= max_std")
+
+
+def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), nn.LayerNorm(hidden), nn.ELU(),
+                         nn.Linear(hidden, hidden), nn.LayerNorm(hidden), nn.ELU(),
+                         nn.Linear(hidden, n_out))
+
+
+class Actor(nn.Module):
+    """tanh-Gaussian policy over the 3 normalised action dimensions."""
+
+    def __init__(self, feature_dim: int, action_dim: int, params: ControlParams):
+        super().__init__()
+        self.net = _mlp(feature_dim, params.hidden_dim, 2 * action_dim)
+        self.min_std, self.max_std = params.min_std, params.max_std
+
+    def forward(self, features: Tensor) -> tuple[Tensor, Tensor]:
+        """(pre-tanh mean, std), std in [min_std, max_std]."""
+        mean, raw = self.net(features).chunk(2, dim=-1)
+        std = self.min_std + (self.max_std - self.min_std) * torch.sigmoid(raw + 2.0)
+        return mean, std
+
+    def action(self, features: Tensor, noise: Tensor | None = None,
+               deterministic: bool = False) -> tuple[Tensor, Tensor]:
+        """(a = tanh(μ + σ ε), σ); reparameterised, ε given → common random numbers."""
+        mean, std = self(features)
+        if deterministic:
+            return torch.tanh(mean), std
+        eps = torch.randn_like(mean) if noise is None else noise
+        return torch.tanh(mean + std * eps), std
+
+
+def gaussian_entropy(std: Tensor) -> Tensor:
+    """Entropy of the pre-tanh Gaussian, summed over action dimensions (the bonus's proxy)."""
+    return (0.5 * math.log(2 * math.pi * math.e) + std.log()).sum(-1)
+
+
+class Critic(nn.Module):
+    def __init__(self, feature_dim: int, params: ControlParams):
+        super().__init__()
+        self.net = _mlp(feature_dim, params.hidden_dim, 1)
+
+    def forward(self, features: Tensor) -> Tensor:
+        return self.net(features).squeeze(-1)
+
+
+class ReturnScale(nn.Module):
+    """max(1, EMA of the P95 − P5 range of λ-returns) (DreamerV3 ``retnorm``); a buffer, so it
+    is saved with the checkpoint."""
+
+    def __init__(self, rate: float):
+        super().__init__()
+        self.rate = rate
+        self.register_buffer("range", torch.zeros(()))
+
+    def update(self, returns: Tensor) -> Tensor:
+        flat = returns.detach().flatten()
+        spread = torch.quantile(flat, 0.95) - torch.quantile(flat, 0.05)
+        self.range.mul_(1 - self.rate).add_(self.rate * spread)
+        return self.range.clamp(min=1.0)
+
+
+def imagine(twin: RSSM, actor: Actor, start: TwinState, horizon: int,
+            action_noise: Tensor | None = None, state_noise: Tensor | None = None):
+    """Roll the prior forward ``horizon`` steps under π² from ``start``.
+
+    Returns features (H+1, B, F) of s_0..s_H, actions (H, B, A) and the actor's σ (H, B, A).
+    ``action_noise`` (H, B, A) and ``state_noise`` (H, B, stoch) fix the randomness, so that
+    rollouts from different counterfactual starts share it (common random numbers).
+    """
+    feats, actions, stds, state = [start.features()], [], [], start
+    for tau in range(horizon):
+        action, std = actor.action(feats[-1], None if action_noise is None else action_noise[tau])
+        state = twin.imagine_step(state, action, None if state_noise is None else state_noise[tau])
+        feats.append(state.features())
+        actions.append(action)
+        stds.append(std)
+    return torch.stack(feats), torch.stack(actions), torch.stack(stds)
+
+
+class ImaginationAC(nn.Module):
+    """Actor, critic, slow critic and return scale, with the losses of one update."""
+
+    def __init__(self, feature_dim: int, action_dim: int, params: ControlParams):
+        super().__init__()
+        self.params = params
+        self.actor = Actor(feature_dim, action_dim, params)
+        self.critic = Critic(feature_dim, params)
+        self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.scale = ReturnScale(params.scale_rate)
+
+    def losses(self, twin: RSSM, start: TwinState, start_cont: Tensor, gamma: float,
+               alpha: float, bits: Callable[[Tensor], Tensor]):
+        """(actor loss, critic loss, metrics) on rollouts from posterior states ``start``.
+
+        ``bits(features)`` is ℓ of the slot a state stands for: what the current selector would
+        send for the tokens the twin decodes there. ``start_cont`` (B,) is 0 for a terminal
+        start slot, whose rollout carries no weight.
+        """
+        p = self.params
+        feats, _, stds = imagine(twin, self.actor, start, p.horizon)
+        after = feats[1:]
+        with torch.no_grad():
+            cost = bits(after)
+        reward = twin.reward(after)
+        shaped = reward - alpha * cost
+        cont = torch.sigmoid(twin.continue_logit(after))
+        values = self.slow_critic(feats)
+        returns = lambda_return(shaped, values, cont, gamma, p.lam)
+        weight = torch.cumprod(torch.cat([start_cont[None], cont[:-1]]), 0).detach()
+        scale = self.scale.update(returns)
+        entropy = gaussian_entropy(stds)
+        actor_loss = -(weight * (returns / scale + p.entropy * entropy)).mean()
+        value = self.critic(feats[:-1].detach())
+        critic_loss = 0.5 * (weight * (value - returns.detach()).pow(2)).mean()
+        metrics = {"control/actor": actor_loss.item(), "control/critic": critic_loss.item(),
+                   "control/imagined_reward": reward.mean().item(),
+                   "control/imagined_bits": cost.mean().item(),
+                   "control/lambda_return": returns.mean().item(),
+                   "control/entropy": entropy.mean().item(), "control/return_scale": float(scale)}
+        return actor_loss, critic_loss, metrics
+
+    @torch.no_grad()
+    def update_slow_critic(self) -> None:
+        tau = self.params.critic_ema
+        for slow, fast in zip(self.slow_critic.parameters(), self.critic.parameters(),
+                              strict=True):
+            slow.mul_(1 - tau).add_(tau * fast)
+
+
+__all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
+           "gaussian_entropy", "imagine"]

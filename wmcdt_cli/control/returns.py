@@ -1,0 +1,48 @@
+"""Returns as pure functions over arrays (paper Sec. IV-D); time is the leading axis."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def discounted_return(rewards: Tensor, gamma: float) -> Tensor:
+    """Σ_{τ=0}^{H−1} γ^τ r_τ over the leading axis: (H, ...) → (...).
+
+    This is the twin's imagined return Q̂_t(B) of paper Sec. IV-E for an H-step rollout.
+    """
+    discounts = gamma ** torch.arange(rewards.shape[0], dtype=rewards.dtype)
+    return torch.tensordot(discounts, rewards, dims=([0], [0]))
+
+
+def lambda_return(rewards: Tensor, values: Tensor, continues: Tensor, gamma: float,
+                  lam: float) -> Tensor:
+    """λ-returns of paper eq. (lambda-return), computed backwards over an imagined rollout.
+
+        R^λ_τ = r_τ + γ c_{τ+1} [(1 − λ) V(s_{τ+1}) + λ R^λ_{τ+1}],   R^λ_H = V(s_H)
+
+    ``rewards`` (H, ...) r_0..r_{H−1}; ``values`` (H+1, ...) V(s_0)..V(s_H); ``continues``
+    (H, ...) c_1..c_H, the probability that s_{τ+1} is not terminal. Returns (H, ...).
+    λ = 1 gives the bootstrapped Monte-Carlo return Σ γ^k r_k + γ^H V(s_H); λ = 0 the one-step
+    TD target r_τ + γ c V(s_{τ+1}).
+    """
+    horizon = rewards.shape[0]
+    if values.shape[0] != horizon + 1 or continues.shape[0] != horizon:
+        raise ValueError("lambda_return needs values of length H+1 and continues of length H")
+    out, next_return = [], values[-1]
+    for tau in reversed(range(horizon)):
+        next_return = rewards[tau] + gamma * continues[tau] * (
+            (1 - lam) * values[tau + 1] + lam * next_return)
+        out.append(next_return)
+    return torch.stack(out[::-1])
+
+
+def dinkelbach_price(discounted_returns, discounted_bits, eps: float = 1e-6) -> float:
+    """α ← max(0, R̂ / (Ĉ + ε)) (paper Sec. IV-D, Theorem 1) from the latest real episodes:
+    ``discounted_returns`` Σ γ^t r_t and ``discounted_bits`` Σ γ^t ℓ(c_t) (bits), one per
+    episode; R̂ and Ĉ are their means, so α is in return units per bit."""
+    returns = torch.as_tensor(discounted_returns, dtype=torch.float64)
+    bits = torch.as_tensor(discounted_bits, dtype=torch.float64)
+    if returns.numel() == 0:
+        raise ValueError("dinkelbach_price needs at least one episode")
+    return max(0.0, float(returns.mean() / (bits.mean() + eps)))

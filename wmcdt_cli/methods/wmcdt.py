@@ -1,0 +1,230 @@
+"""``method=wmcdt``: the world-model causal digital twin of paper Algorithm 1 (DESIGN 3.7).
+
+Agent side: the encoder turns o_t into N codes; the gate scores them and the selector sends
+TopM ∩ {p > ½} (or a non-learned selector's choice) within the budget. Server side: the RSSM
+twin filters its belief with the received set, the actor maps [h_t, u_t] to the action. The
+learner (``wmcdt_learn``) trains encoder, twin, actor-critic, gate and price from replay.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..control import ControlParams, ImaginationAC
+from ..selection import Gate, max_tokens, packet_bits, selector_from_dict
+from ..semantics import SemanticEncoder, encoder_params_from_dict
+from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
+from .base import MethodContext, Packet
+
+CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
+
+
+@dataclass(frozen=True)
+class WmcdtParams:
+    """Learner settings of Algorithm 1 (CPU preset; ``experiment=paper`` has Table II's)."""
+
+    batch_size: int = 16  # sequences per twin update
+    sequence_length: int = 32  # L
+    replay_capacity: int = 50_000
+    prefill_steps: int = 1_000  # env steps before the first update
+    train_every: int = 8  # env steps between update stages
+    updates_per_stage: int = 1
+    twin_lr: float = 3e-4
+    actor_lr: float = 1e-4
+    critic_lr: float = 3e-4
+    gate_lr: float = 3e-4
+    encoder_lr: float = 3e-5
+    encoder_every: int = 4  # updates between stage-2 L_enc steps (0: frozen after stage 1)
+    encoder_batch: int = 64
+    gate_start_steps: int = 10_000  # env steps before the gate trains: the twin learns first
+    gate_every: int = 4  # updates between gate (selector) steps
+    gate_batch: int = 8  # slots whose B*_t is computed by reverse pruning per gate step
+    imagine_starts: int = 128  # posterior states (of B × L) that start imagined rollouts
+    grad_clip: float = 100.0
+    price_mode: str = "adaptive"  # adaptive: Dinkelbach α each stage; fixed: α = price_value
+    price_value: float = 0.0
+    price_window: int = 10  # latest real episodes behind R̂ and Ĉ
+    gate_hidden: int = 64
+    horizon: int = 10  # H of imagination and of CIV rollouts (control.horizon)
+    lam: float = 0.95
+    hidden_dim: int = 128
+    entropy: float = 3e-4
+    explore_noise: bool = True  # sample π² while training (deterministic mean at evaluation)
+
+    def __post_init__(self):
+        if min(self.batch_size, self.sequence_length, self.train_every, self.updates_per_stage,
+               self.gate_batch, self.encoder_batch, self.price_window, self.imagine_starts) < 1:
+            raise ValueError("method wmcdt needs positive batch, length, train_every, "
+                             "updates_per_stage, gate_batch, encoder_batch and price_window")
+        if self.sequence_length < 2 or self.replay_capacity < self.sequence_length:
+            raise ValueError("method wmcdt needs sequence_length >= 2 and replay_capacity >= it")
+        if self.price_mode not in ("adaptive", "fixed"):
+            raise ValueError(f"price_mode must be adaptive or fixed, got {self.price_mode!r}")
+        if self.prefill_steps < self.sequence_length:
+            raise ValueError("prefill_steps must be at least one sequence_length")
+
+    def control(self) -> ControlParams:
+        return ControlParams(horizon=self.horizon, lam=self.lam, hidden_dim=self.hidden_dim,
+                             entropy=self.entropy)
+
+
+def wmcdt_params_from_dict(values: dict) -> WmcdtParams:
+    names = {f.name for f in fields(WmcdtParams)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"method wmcdt has no parameter(s) {unknown}")
+    return WmcdtParams(**values)
+
+
+class WmcdtModel(nn.Module):
+    """Everything a checkpoint holds besides optimisers and replay."""
+
+    def __init__(self, encoder: SemanticEncoder, twin: TwinParams, params: WmcdtParams):
+        super().__init__()
+        p = encoder.params
+        self.encoder = encoder
+        self.twin = RSSM(twin, p.num_tokens, p.token_dim, p.action_dim)
+        self.ac = ImaginationAC(twin.feature_dim, p.action_dim, params.control())
+        self.gate = Gate(p.token_dim, params.gate_hidden)
+        self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
+
+
+class WmcdtAgent:
+    """The Agent protocol over a ``WmcdtModel``; see the module docstring.
+
+    Evaluation (``wmcdt eval``) loads ``model.pt`` from the run directory; training builds the
+    model from the stage-1 encoder (``build_model``) and shares it with the learner.
+    """
+
+    name = "wmcdt"
+    transmits = True
+
+    def __init__(self, world, context: MethodContext | None = None, **params):
+        if context is None:
+            raise ValueError("method wmcdt needs the run context (encoder, selector, budget)")
+        self.params = wmcdt_params_from_dict(params)
+        self.twin_params = twin_params_from_dict(context.twin or {})
+        self.world, self.context = world, context
+        self.selector = selector_from_dict(context.selector)
+        self.selector_name = self.selector.kind
+        enc = encoder_params_from_dict(context.encoder)
+        self.fixed = np.full(enc.num_tokens, enc.code_bits, np.int64)
+        if context.coding not in ("fixed", "entropy"):
+            raise ValueError(f"tokens.coding must be fixed or entropy, got {context.coding!r}")
+        if context.budget < enc.code_bits and not self.selector.ignores_budget:
+            raise ValueError(f"budget={context.budget} bits/slot fits no token of "
+                             f"{enc.code_bits} bits; give at least {enc.code_bits}")
+        self.model: WmcdtModel | None = None
+        self.code_lengths = None
+        self.explore = False
+        self.generator = torch.Generator().manual_seed(context.seed)
+
+    # ---- building and loading -----------------------------------------------------------------
+    def build_model(self, log=lambda _: None):
+        """A fresh model on the stage-1 encoder artifact (built or found); returns it."""
+        from ..pretrain import pretrained_encoder
+
+        c = self.context
+        artifact = pretrained_encoder(c.world, c.encoder, c.pretrain, c.seed, c.gamma,
+                                      c.runs_root, log)
+        torch.manual_seed(c.seed)
+        self.model = WmcdtModel(artifact.model, self.twin_params, self.params)
+        self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
+        self.encoder_artifact = artifact.directory.name
+        return self.model
+
+    def weights_path(self) -> Path:
+        return Path(self.context.run_dir) / WEIGHTS
+
+    def check_trained(self) -> None:
+        """Raise ValueError unless the run directory holds trained weights (for eval)."""
+        if not self.weights_path().is_file():
+            raise ValueError(f"no trained WM-CDT in {self.context.run_dir} (no {WEIGHTS}); "
+                             f"run `wmcdt train` with the same overrides first")
+
+    def prepare(self, log=lambda _: None) -> None:
+        """Load the latest trained weights of this run for evaluation."""
+        self.check_trained()
+        saved = torch.load(self.weights_path(), weights_only=False)
+        self.model = WmcdtModel(SemanticEncoder(encoder_params_from_dict(self.context.encoder)),
+                                self.twin_params, self.params)
+        self.model.load_state_dict(saved["model"])
+        self.code_lengths = saved.get("code_lengths")
+        self.model.eval()
+
+    @property
+    def trained_steps(self) -> int:
+        return 0 if self.model is None else int(self.model.env_steps)
+
+    # ---- the protocol -------------------------------------------------------------------------
+    def reset(self, info: dict[str, Any], seed: int) -> dict:
+        return {"rng": np.random.default_rng([seed, 0x3C]), "twin": self.model.twin.initial(1),
+                "action": torch.zeros(1, self.model.twin.action_dim)}
+
+    def lengths(self, codes: np.ndarray) -> np.ndarray:
+        return self.fixed if self.code_lengths is None else self.code_lengths[codes]
+
+    @torch.no_grad()
+    def packet(self, state: dict, obs: dict):
+        image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
+        proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
+        codes, scores = self._scores(image, proprio)
+        lengths = self.lengths(codes)
+        mask = self.selector.select(lengths, self.context.budget, state["rng"], scores)
+        return state, Packet(mask, codes, packet_bits(mask, lengths))
+
+    def _scores(self, image, proprio) -> tuple[np.ndarray, np.ndarray | None]:
+        from .bc import token_scores
+
+        encoder = self.model.encoder
+        if not self.selector.learned:
+            codes, scores = token_scores(encoder, image, proprio, self.selector.needs, 1.0)
+            return codes[0], None if scores is None else scores[0]
+        codes, _ = encoder.agent_tokens(image, proprio)
+        full = encoder.tokens(encoder.codebook[codes])
+        return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
+
+    @torch.no_grad()
+    def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
+        n = self.fixed.shape[0]
+        received = np.zeros(n, np.int8) if reception is None else reception.received
+        codes = np.zeros(n, np.int64) if reception is None else reception.codes
+        mask = torch.from_numpy(received)[None]
+        tokens = self.model.encoder.server_tokens(torch.from_numpy(codes)[None], mask.bool())
+        twin = self.model.twin
+        noise = torch.randn(1, twin.stoch, generator=self.generator) if self.explore \
+            else torch.zeros(1, twin.stoch)  # evaluation: the posterior mean
+        belief, _, _ = twin.filter(state["twin"], state["action"], tokens, mask.float(), noise)
+        feat = belief.features()
+        if self.explore:
+            eps = torch.randn(1, 3, generator=self.generator)
+            action, _ = self.model.ac.actor.action(feat, eps)
+        else:
+            action, _ = self.model.ac.actor.action(feat, deterministic=True)
+        state = {**state, "twin": TwinState(belief.h, belief.u), "action": action}
+        return state, action[0].numpy().astype(np.float32), {}
+
+
+def selector_bits(agent: WmcdtAgent):
+    """ℓ(features) for imagined slots: the bits the current selector would send for the tokens
+    the twin decodes there (learned gate: TopM ∩ {p > ½}; others: their fixed count)."""
+    model, budget = agent.model, agent.context.budget
+    bits = int(agent.fixed[0])
+    n = agent.fixed.shape[0]
+    cap = n if agent.selector.ignores_budget else max_tokens(agent.fixed, budget)
+
+    def bits_of(features: torch.Tensor) -> torch.Tensor:
+        if not agent.selector.learned:
+            return torch.full(features.shape[:-1], float(cap * bits))
+        p = torch.sigmoid(model.gate(model.twin.decode(features)))
+        kept = (p > 0.5).sum(-1).clamp(max=cap)
+        return kept.to(features.dtype) * bits
+
+    return bits_of

@@ -1,0 +1,252 @@
+"""The learner of Algorithm 1: replay → twin, actor-critic, gate, encoder and price updates."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from contextlib import contextmanager
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from ..control import dinkelbach_price
+from ..selection import fit_budget, reverse_prune, twin_returns
+from ..semantics import encoder_loss, nearest_codes
+from ..twin import TwinState, open_loop_errors, training_masks, twin_loss
+from .replay import EpisodeReplay
+from .wmcdt import WmcdtAgent, selector_bits
+
+
+class NonFiniteLoss(RuntimeError):
+    """A loss became NaN or inf; the caller stops and keeps the last good checkpoint."""
+
+
+@contextmanager
+def frozen(module: nn.Module):
+    """Gradients flow through ``module`` to its inputs but not into its parameters."""
+    flags = [p.requires_grad for p in module.parameters()]
+    module.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(module.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
+
+
+class WmcdtLearner:
+    """Holds the replay, optimisers and counters; ``record`` slots, ``update`` from replay."""
+
+    def __init__(self, agent: WmcdtAgent, gamma: float, seed: int):
+        self.agent, self.model, self.p = agent, agent.model, agent.params
+        enc = self.model.encoder.params
+        self.gamma = gamma
+        self.replay = EpisodeReplay(self.p.replay_capacity,
+                                    (enc.image_height_px, enc.image_width_px, 3),
+                                    enc.proprio_dim, enc.num_tokens, enc.action_dim, gamma)
+        self.rng = np.random.default_rng([seed, 0x1EA])
+        self.generator = torch.Generator().manual_seed(seed + 1)
+        m, p = self.model, self.p
+        self.optimizers = {
+            "twin": torch.optim.Adam(m.twin.parameters(), lr=p.twin_lr),
+            "actor": torch.optim.Adam(m.ac.actor.parameters(), lr=p.actor_lr),
+            "critic": torch.optim.Adam(m.ac.critic.parameters(), lr=p.critic_lr),
+            "gate": torch.optim.Adam(m.gate.parameters(), lr=p.gate_lr),
+            "encoder": torch.optim.Adam(m.encoder.parameters(), lr=p.encoder_lr),
+        }
+        self.bits_of = selector_bits(agent)
+        self.recent = deque(maxlen=p.price_window)
+        self.updates, self.previous_reward = 0, None
+        self.length = agent.twin_params.sequence_length or p.sequence_length
+        if p.price_mode == "fixed":
+            m.alpha.fill_(p.price_value)
+
+    # ---- data ---------------------------------------------------------------------------------
+    def record(self, slot) -> None:
+        """Append slot t (and, at the episode's end, the final observation) to the replay."""
+        n = self.agent.fixed.shape[0]
+        received = slot.reception.received if slot.reception is not None else np.zeros(n)
+        first = self.previous_reward is None
+        self.replay.add(slot.obs["image"], slot.obs["proprio"], received, slot.action,
+                        0.0 if first else self.previous_reward, True, first)
+        self.previous_reward = slot.reward
+        if slot.terminated or slot.truncated:
+            self.replay.add(slot.next_obs["image"], slot.next_obs["proprio"], np.zeros(n),
+                            np.zeros_like(slot.action), slot.reward, not slot.terminated, False)
+            self.replay.end_episode()
+            self.previous_reward = None
+
+    def end_episode(self, record: dict) -> None:
+        """Remember the real episode for the price (its discounted return and bits, and the
+        discounted bits of sending one token in each of its slots)."""
+        one_token = int(self.agent.fixed.min()) * sum(
+            self.gamma ** t for t in range(record["length"]))
+        self.recent.append((record["discounted_return"], record["discounted_bits"], one_token))
+
+    def update_price(self) -> None:
+        """α ← max(0, R̂ / (Ĉ + ε)) over the latest real episodes (Theorem 1), adaptive mode.
+
+        ε is the discounted cost of one token per slot, not a vanishing constant: with
+        Ĉ → 0 (a gate that has learned to send nothing) the plain ratio explodes, every token's
+        Γ̂ turns negative and the selector can never recover; with this ε, α stays at most the
+        return per bit of the cheapest non-empty transmission.
+        """
+        if self.p.price_mode == "adaptive" and self.recent:
+            returns, bits, one_token = zip(*self.recent, strict=True)
+            self.model.alpha.fill_(dinkelbach_price(returns, bits, float(np.mean(one_token))))
+
+    @property
+    def ready(self) -> bool:
+        return self.replay.size >= max(self.p.prefill_steps, self.length)
+
+    def batch(self) -> dict[str, Tensor]:
+        raw = self.replay.sample(self.rng, self.p.batch_size, self.length)
+        encoder = self.model.encoder
+        b, length = raw["first"].shape
+        with torch.no_grad():
+            image = torch.from_numpy(raw["image"]).flatten(0, 1)
+            proprio = torch.from_numpy(raw["proprio"]).flatten(0, 1)
+            codes = nearest_codes(encoder.encode(image, proprio), encoder.codebook)
+            full = encoder.tokens(encoder.codebook[codes]).unflatten(0, (b, length))
+        masks = training_masks(raw["received"], self.rng, self.agent.twin_params.submask_fraction)
+        received = torch.from_numpy(masks.astype(np.float32))
+        action = torch.from_numpy(raw["action"])
+        prev = torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], dim=1)
+        return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
+                "prev_action": prev, "reward_in": torch.from_numpy(raw["reward_in"]),
+                "cont": torch.from_numpy(raw["cont"]), "first": torch.from_numpy(raw["first"]),
+                "codes": codes.unflatten(0, (b, length)), "raw": raw}
+
+    # ---- one update ---------------------------------------------------------------------------
+    def update(self) -> dict[str, float]:
+        """One gradient step of the twin and the actor-critic, and on schedule of the gate and
+        the encoder; returns the metrics (raises ``NonFiniteLoss`` on NaN/inf)."""
+        start = time.perf_counter()
+        batch = self.batch()
+        loss, metrics, (states, before) = twin_loss(self.model.twin, batch)
+        self._step("twin", loss, self.model.twin)
+        metrics.update(self._control(states, batch))
+        if self.agent.selector.learned and self.updates % self.p.gate_every == 0 and \
+                int(self.model.env_steps) >= self.p.gate_start_steps:
+            metrics.update(self._gate(batch, before))
+        if self.p.encoder_every and self.model.encoder.trainable and \
+                self.updates % self.p.encoder_every == 0:
+            metrics.update(self._encoder(batch["raw"]))
+        if self.updates % 50 == 0:
+            metrics.update(open_loop_errors(self.model.twin, batch, self.length // 4, self.gamma))
+        self.updates += 1
+        metrics["train/alpha"] = float(self.model.alpha)
+        metrics["train/update_ms"] = 1e3 * (time.perf_counter() - start)
+        return metrics
+
+    def _step(self, name: str, loss: Tensor, module: nn.Module) -> None:
+        if not torch.isfinite(loss):
+            raise NonFiniteLoss(f"the {name} loss is {float(loss)}")
+        optimizer = self.optimizers[name]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(module.parameters(), self.p.grad_clip)
+        optimizer.step()
+
+    def _control(self, states, batch) -> dict[str, float]:
+        ac, twin = self.model.ac, self.model.twin
+        h, u = torch.cat([s.h for s in states]), torch.cat([s.u for s in states])
+        cont = batch["cont"].transpose(0, 1).reshape(-1)
+        pick = torch.from_numpy(self.rng.permutation(len(h))[: self.p.imagine_starts])
+        start, cont = TwinState(h[pick].detach(), u[pick].detach()), cont[pick]
+        with frozen(twin):
+            actor_loss, critic_loss, metrics = ac.losses(
+                twin, start, cont, self.gamma, float(self.model.alpha), self.bits_of)
+        self._step("actor", actor_loss, ac.actor)
+        self._step("critic", critic_loss, ac.critic)
+        ac.update_slow_critic()
+        return metrics
+
+    def _encoder(self, raw: dict) -> dict[str, float]:
+        """One L_enc step (stage 2) on replayed transitions whose G_t is known."""
+        ok = raw["ret_known"][:, :-1] & ~raw["first"][:, 1:]
+        rows, cols = np.nonzero(ok)
+        if len(rows) == 0:
+            return {}
+        pick = self.rng.permutation(len(rows))[: self.p.encoder_batch]
+        rows, cols = rows[pick], cols[pick]
+
+        def take(key, shift=0):
+            return torch.from_numpy(raw[key][rows, cols + shift])
+
+        data = {"image": take("image"), "proprio": take("proprio"), "action": take("action"),
+                "next_image": take("image", 1), "next_proprio": take("proprio", 1),
+                "ret": take("ret")}
+        encoder = self.model.encoder.train()
+        loss, metrics = encoder_loss(encoder, data, self.generator)
+        self._step("encoder", loss, encoder)
+        encoder.eval()
+        return metrics
+
+    def _gate(self, batch, before) -> dict[str, float]:
+        """BCE of the gate toward B*_t, the reverse-pruned subsets of ``gate_batch`` slots."""
+        b, length = batch["first"].shape
+        pick = self.rng.choice(b * length, size=min(self.p.gate_batch, b * length), replace=False)
+        rows, cols = pick // length, pick % length
+        full = batch["full"][rows, cols]
+        h = torch.stack([s.h for s, _ in before]).detach()  # (L, B, deter)
+        u = torch.stack([s.u for s, _ in before]).detach()
+        state = TwinState(h[cols, rows], u[cols, rows])
+        prev = torch.stack([a for _, a in before])[cols, rows]
+        logits = self.model.gate(full)
+        targets, civ = self._targets(full, state, prev, torch.sigmoid(logits).detach().numpy())
+        loss = F.binary_cross_entropy_with_logits(logits, torch.from_numpy(targets).float())
+        self._step("gate", loss, self.model.gate)
+        kept = targets.sum(1).mean()
+        return {"selector/bce": loss.item(), "selector/kept_tokens": float(kept),
+                "selector/civ_mean": float(np.nanmean(civ)) if np.isfinite(civ).any() else 0.0}
+
+    def _targets(self, full, state, prev, probs) -> tuple[np.ndarray, np.ndarray]:
+        agent, twin, actor = self.agent, self.model.twin, self.model.ac.actor
+        kind, budget = agent.selector.kind, agent.context.budget
+        codes_lengths = np.stack([agent.fixed] * len(probs))
+        initial = np.stack([fit_budget(p, agent.fixed, budget) for p in probs])
+        if kind == "no_civ":
+            return self._saliency_targets(full, state, prev, initial), np.full(probs.shape, np.nan)
+        horizon = 1 if kind == "myopic_voi" else self.p.horizon
+
+        def q(masks: np.ndarray) -> np.ndarray:
+            return twin_returns(twin, actor, state, prev, full, torch.from_numpy(masks),
+                                horizon, self.gamma, self.generator).numpy()
+
+        return reverse_prune(q, initial, codes_lengths, float(self.model.alpha), budget,
+                             priced=kind != "no_per_bit", iterative=kind != "no_reverse_pruning")
+
+    def _saliency_targets(self, full, state, prev, initial) -> np.ndarray:
+        """``no_civ``: the M_t tokens whose received vector moves V(s_t) most (one backward)."""
+        twin, critic = self.model.twin, self.model.ac.critic
+        tokens = full.detach().clone().requires_grad_(True)
+        ones = torch.ones(tokens.shape[:2])
+        with frozen(twin), frozen(critic):
+            belief, _, _ = twin.filter(state, prev, tokens, ones, torch.zeros(len(full),
+                                                                             twin.stoch))
+            (grad,) = torch.autograd.grad(critic(belief.features()).sum(), tokens)
+        score = grad.norm(dim=-1).numpy()
+        count = initial.sum(1)
+        return np.stack([fit_budget(s, self.agent.fixed, int(c) * int(self.agent.fixed[0]))
+                         for s, c in zip(score, count, strict=True)])
+
+    # ---- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                "replay": self.replay.state_dict(), "rng": self.rng.bit_generator.state,
+                "generator": self.generator.get_state(),
+                "agent_generator": self.agent.generator.get_state(),
+                "recent": list(self.recent), "updates": self.updates,
+                "previous_reward": self.previous_reward}
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][key])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.agent.generator.set_state(state["agent_generator"])
+        self.recent.extend(state["recent"])
+        self.updates, self.previous_reward = state["updates"], state["previous_reward"]

@@ -1,0 +1,147 @@
+"""The learned gate and CIV-guided counterfactual reverse pruning (paper Sec. IV-E).
+
+    p_{t,n} = σ(g_ϖ(z_{t,n}))                     gate; B⁽⁰⁾ = TopM(p; M_t)
+    CIV̂_{t,n}(B) = Q̂_t(B) − Q̂_t(B ∖ {n})          (eq. pciv, from twin rollouts)
+    ρ̂_{t,n} = CIV̂ / (ℓ_{t,n} + ε),  Γ̂_{t,n} = CIV̂ − α ℓ_{t,n}
+    repeat: drop argmin Γ̂ while the budget is exceeded or some Γ̂ ≤ 0   → B*_t
+
+The gate is trained by BCE toward b* = 1[n ∈ B*]; online the agent sends TopM ∩ {p > ½}.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+# Learned selector kinds: how the gate's targets B*_t are made.
+LEARNED = {
+    "civ": "reverse pruning on Γ̂ = CIV̂ − αℓ with the twin's H-step rollouts",
+    "no_civ": "no counterfactuals: the M_t tokens of largest critic saliency ‖∂V/∂y_n‖",
+    "myopic_voi": "reverse pruning with H = 1 (the one-slot value of information)",
+    "no_per_bit": "reverse pruning on CIV̂ alone (no price, no per-bit cost)",
+    "no_reverse_pruning": "one pass: drop every token of B⁽⁰⁾ with Γ̂ ≤ 0 at once",
+}
+
+
+class Gate(nn.Module):
+    """g_ϖ: a per-token MLP over the token and the mean of all N tokens (its context)."""
+
+    def __init__(self, token_dim: int, hidden: int, initial_logit: float = 2.0):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(2 * token_dim, hidden), nn.ELU(),
+                                 nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+        with torch.no_grad():  # start by keeping every token, so B⁽⁰⁾ fills the budget
+            self.net[-1].bias.fill_(initial_logit)
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        """(..., N, D) quantised tokens with positions → (..., N) logits s_{t,n}."""
+        context = tokens.mean(dim=-2, keepdim=True).expand_as(tokens)
+        return self.net(torch.cat([tokens, context], dim=-1)).squeeze(-1)
+
+
+def gate_priority(probabilities: np.ndarray) -> np.ndarray:
+    """The ranking ``fit_budget`` turns into TopM ∩ {p > ½}: p, or −inf where p ≤ ½."""
+    p = np.asarray(probabilities, np.float64)
+    return np.where(p > 0.5, p, -np.inf)
+
+
+def _leave_one_out(active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Subsets (K, 1 + S, N): B, then B ∖ {n} for each of the ≤ S members n (padded with B),
+    and the member index of each column (−1 for padding)."""
+    k, n = active.shape
+    members = [np.flatnonzero(row) for row in active]
+    width = max(1, max(len(m) for m in members))
+    masks = np.repeat(active[:, None, :], 1 + width, axis=1).copy()
+    index = np.full((k, width), -1, np.int64)
+    for row, m in enumerate(members):
+        masks[row, 1 + np.arange(len(m)), m] = 0
+        index[row, : len(m)] = m
+    return masks, index
+
+
+def reverse_prune(q_values: Callable[[np.ndarray], np.ndarray], initial: np.ndarray,
+                  lengths: np.ndarray, alpha: float, budget_bits: int, priced: bool = True,
+                  iterative: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """B*_t for K slots at once; returns (final masks (K, N), first-pass CIV̂ (K, N), NaN off B⁽⁰⁾).
+
+    ``q_values(masks)`` maps (K, S, N) subsets to (K, S) twin returns Q̂_t(B); ``lengths``
+    (K, N) bits ℓ_{t,n}. ``priced=False`` ranks by CIV̂ alone (Γ̂ = CIV̂); ``iterative=False``
+    removes all non-positive Γ̂ of the first pass together (then the lowest until it fits).
+    """
+    active = np.asarray(initial, np.int8).copy()
+    lengths = np.asarray(lengths, np.float64)
+    first = np.full(active.shape, np.nan)
+    price = alpha if priced else 0.0
+    for step in range(active.shape[1] + 1):
+        if not active.any():
+            break
+        masks, index = _leave_one_out(active)
+        q = np.asarray(q_values(masks), np.float64)
+        civ = q[:, :1] - q[:, 1:]  # (K, S)
+        valid = index >= 0
+        cost = np.where(valid, np.take_along_axis(lengths, np.maximum(index, 0), 1), 0.0)
+        gamma = np.where(valid, civ - price * cost, np.inf)
+        if step == 0:
+            rows, cols = np.nonzero(valid)
+            first[rows, index[rows, cols]] = civ[rows, cols]
+        over = (active * lengths).sum(1) > budget_bits
+        if not iterative:
+            score = np.full(active.shape, np.inf)
+            rows, cols = np.nonzero(valid)
+            score[rows, index[rows, cols]] = gamma[rows, cols]
+            active[score <= 0] = 0
+            return _fit(active, score, lengths, budget_bits), first
+        worst = gamma.argmin(1)
+        remove = (over | (gamma.min(1) <= 0)) & valid.any(1)
+        if not remove.any():
+            break
+        rows = np.flatnonzero(remove)
+        active[rows, index[rows, worst[rows]]] = 0
+    return active, first
+
+
+def _fit(active: np.ndarray, gamma: np.ndarray, lengths: np.ndarray, budget_bits: int):
+    """Drop the lowest first-pass Γ̂ until each row fits the budget (one-pass variant)."""
+    for row in range(active.shape[0]):
+        order = [n for n in np.argsort(gamma[row], kind="stable") if active[row, n]]
+        while (active[row] * lengths[row]).sum() > budget_bits and order:
+            active[row, order.pop(0)] = 0
+    return active
+
+
+@torch.no_grad()
+def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, masks: Tensor,
+                 horizon: int, gamma: float, generator: torch.Generator | None = None) -> Tensor:
+    """Q̂_t(B) for every subset: (K, S) from (K, S, N) masks (paper Sec. IV-E).
+
+    Each subset re-filters slot t from the same state ``before`` (K) and a_{t−1}, with only the
+    tokens of B received, then rolls the prior ``horizon`` steps under π²; the rewards are
+    summed as Σ_τ γ^τ (Π ĉ) r̂_τ. All S subsets of a slot share one draw of every noise
+    (common random numbers), so Q̂(B) − Q̂(B ∖ {n}) is the effect of token n alone.
+    """
+    from ..control import imagine
+    from ..twin import TwinState
+
+    k, s, n = masks.shape
+
+    def spread(x: Tensor) -> Tensor:
+        return x[:, None].expand(k, s, *x.shape[1:]).reshape(k * s, *x.shape[1:])
+
+    def shared(*shape: int) -> Tensor:
+        noise = torch.randn(shape[0], k, 1, *shape[1:], generator=generator)
+        return noise.expand(shape[0], k, s, *shape[1:]).reshape(shape[0], k * s, *shape[1:])
+
+    received = masks.reshape(k * s, n).to(full_tokens.dtype)
+    tokens = spread(full_tokens) * received.unsqueeze(-1)
+    start, _, _ = twin.filter(TwinState(spread(before.h), spread(before.u)), spread(prev_action),
+                              tokens, received, shared(1, twin.stoch)[0])
+    feats, _, _ = imagine(twin, actor, start, horizon, shared(horizon, prev_action.shape[-1]),
+                          shared(horizon, twin.stoch))
+    after = feats[1:]
+    cont = torch.sigmoid(twin.continue_logit(after))
+    alive = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), cont[:-1]]), 0)
+    discounts = gamma ** torch.arange(horizon, dtype=after.dtype)[:, None]
+    return (discounts * alive * twin.reward(after)).sum(0).reshape(k, s)

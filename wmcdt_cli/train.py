@@ -1,0 +1,241 @@
+"""`wmcdt train`: Algorithm 1's outer loop, the stateful shell around a method's learner.
+
+Real episodes are played with the closed loop of ``loop.run_episode``; every slot goes to the
+learner's replay, and every ``train_every`` env steps the learner makes an update stage, after
+which the price α is re-estimated. Every ``train.eval_every`` env steps a fixed set of eval
+episodes (env seeds ``eval.seed_base + i``) is played with the deterministic policy. Logs go to
+``train-part=<k>.mcap`` in the run directory (a new part after each checkpoint), checkpoints to
+``checkpoint.pt`` (everything, for resuming) and ``model.pt`` (weights, for ``wmcdt eval``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from .analysis.stats import return_per_kbit
+from .channel import make_channel
+from .errors import UserError
+from .evaluate import agent_seed, build_components, package_versions
+from .loop import EpisodeSpec, run_episode
+from .methods.wmcdt import CHECKPOINT, WEIGHTS
+from .methods.wmcdt_learn import NonFiniteLoss, WmcdtLearner
+from .runlog import McapSink, RunLog
+from .runs import check_run_dir, check_writable, claim_run_dir
+
+TRAINABLE = ("wmcdt",)
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    env_steps: int
+    episodes: int
+    resumed: bool
+    finished_before: bool = False
+    last_eval: list = field(default_factory=list)  # /episode records of the final evaluation
+
+
+def train_env_seed(seed: int, episode: int) -> int:
+    """Env seed of training episode ``episode``: never one of the eval seeds (< 2^31)."""
+    return 2**31 + int(np.random.SeedSequence([seed, 0x7A, episode]).generate_state(1)[0] >> 2)
+
+
+def train_preflight(cfg: DictConfig, run_dir: Path):
+    """Every check that can fail before anything is written; returns (world, agent, channel)."""
+    if cfg.method.name not in TRAINABLE:
+        raise UserError(f"method {cfg.method.name!r} is not trained by `wmcdt train`; "
+                        f"trainable: {', '.join(TRAINABLE)}")
+    t = cfg.train
+    if min(int(t.env_steps), int(t.eval_every), int(t.checkpoint_every)) < 1:
+        raise UserError("train.env_steps, train.eval_every and train.checkpoint_every must be "
+                        ">= 1")
+    if int(t.eval_episodes) < 0:
+        raise UserError(f"train.eval_episodes={t.eval_episodes}; give 0 or more")
+    components = build_components(cfg, run_dir)
+    check_writable(run_dir)
+    check_run_dir(run_dir, cfg, force=False)
+    _load_checkpoint(run_dir / CHECKPOINT) if (run_dir / CHECKPOINT).exists() else None
+    return components
+
+
+def _load_checkpoint(path: Path) -> dict:
+    try:
+        return torch.load(path, weights_only=False)
+    except Exception as exc:  # any unreadable file is the same mistake for the user
+        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}); move it away "
+                        "to train from scratch, or restore a good copy") from exc
+
+
+class Trainer:
+    """The loop state of one training run; ``run()`` trains to ``train.env_steps``."""
+
+    def __init__(self, cfg: DictConfig, run_dir: Path, progress=None, log=print):
+        self.cfg, self.run_dir, self.progress, self.say = cfg, run_dir, progress, log
+        self.world, self.agent, channel = train_preflight(cfg, run_dir)
+        self.env = _env(self.world, channel)
+        self.eval_env = _env(self.world, make_channel(_plain(cfg.channel), self.world))
+        self.target = int(cfg.train.env_steps)
+        self.env_steps = self.episodes = self.segment = 0
+        self.recent = deque(maxlen=20)
+        self.last_metrics: dict = {}
+        self.last_eval: list[dict] = []
+
+    def run(self) -> TrainResult:
+        self.agent.build_model(self.say)
+        self.learner = WmcdtLearner(self.agent, float(self.cfg.gamma), int(self.cfg.seed))
+        resumed = self._resume()
+        if self.env_steps >= self.target:
+            return TrainResult(self.run_dir, self.env_steps, self.episodes, resumed, True)
+        claim_run_dir(self.run_dir, self.cfg, force=False)
+        next_eval = self._next(int(self.cfg.train.eval_every))
+        next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
+        log = self._open_part()
+        try:
+            if not resumed:
+                self._evaluate(log)
+            while self.env_steps < self.target:
+                self._train_episode(log)
+                if self.env_steps >= next_eval or self.env_steps >= self.target:
+                    self._evaluate(log)
+                    next_eval = self._next(int(self.cfg.train.eval_every))
+                if self.env_steps >= next_checkpoint and self.env_steps < self.target:
+                    log.close()
+                    self._checkpoint()
+                    next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
+                    log = self._open_part()
+        except NonFiniteLoss as exc:
+            log.close()
+            raise UserError(f"training stopped at env step {self.env_steps}: {exc}; the last "
+                            f"good checkpoint is kept in {self.run_dir}; lower the learning "
+                            "rates or change the seed") from exc
+        log.close()
+        self._checkpoint()
+        return TrainResult(self.run_dir, self.env_steps, self.episodes, resumed,
+                           last_eval=self.last_eval)
+
+    def _next(self, every: int) -> int:
+        return (self.env_steps // every + 1) * every
+
+    # ---- episodes -----------------------------------------------------------------------------
+    def _spec(self, episode: int, env_seed: int, mode: str) -> EpisodeSpec:
+        cfg = self.cfg
+        return EpisodeSpec(episode=episode, env_seed=env_seed,
+                           agent_seed=agent_seed(int(cfg.seed), episode), mode=mode,
+                           method=self.agent.name, selector=self.agent.selector_name,
+                           budget=int(cfg.budget), seed=int(cfg.seed), gamma=float(cfg.gamma),
+                           n_tokens=int(cfg.tokens.n))
+
+    def _train_episode(self, log: RunLog) -> None:
+        self.agent.explore = self.agent.params.explore_noise
+        spec = self._spec(self.episodes, train_env_seed(int(self.cfg.seed), self.episodes),
+                          "train")
+        record = run_episode(self.env, self.agent, log, spec, self.env_steps, self._on_slot(log))
+        self.episodes += 1
+        self.learner.end_episode(record)
+        self.recent.append(record)
+        if self.progress is not None:
+            self.progress.update(self.env_steps, self.status())
+
+    def _on_slot(self, log: RunLog):
+        learner, every = self.learner, self.agent.params.train_every
+
+        def on_slot(slot) -> None:
+            learner.record(slot)
+            self.env_steps += 1
+            self.agent.model.env_steps.fill_(self.env_steps)
+            if learner.ready and self.env_steps % every == 0:
+                for _ in range(self.agent.params.updates_per_stage):
+                    metrics = learner.update()
+                learner.update_price()
+                replayed = learner.updates * learner.p.batch_size * learner.length
+                metrics["train/ratio"] = replayed / self.env_steps
+                log.write("/train", {"env_steps": self.env_steps, "updates": learner.updates,
+                                     **metrics})
+                self.last_metrics = metrics
+
+        return on_slot
+
+    def _evaluate(self, log: RunLog) -> None:
+        self.agent.explore = False
+        self.last_eval = []
+        for i in range(int(self.cfg.train.eval_episodes)):
+            spec = self._spec(i, int(self.cfg.eval.seed_base) + i, "eval")
+            self.last_eval.append(run_episode(self.eval_env, self.agent, log, spec,
+                                              self.env_steps))
+
+    def status(self) -> str:
+        """The live line: env steps, episodes, recent success and return-per-kbit, α, update."""
+        recent = list(self.recent)
+        success = 100 * np.mean([e["success"] for e in recent]) if recent else float("nan")
+        rpk = return_per_kbit(np.array([e["discounted_return"] for e in recent]),
+                              np.array([e["discounted_bits"] for e in recent])) if recent \
+            else float("nan")
+        update_ms = self.last_metrics.get("train/update_ms", 0.0)
+        return (f"steps {self.env_steps}/{self.target} · episodes {self.episodes} · "
+                f"success {success:.0f}% · return/kbit {rpk:.2f} · "
+                f"α {float(self.agent.model.alpha):.2e} · update {update_ms:.0f} ms")
+
+    # ---- files --------------------------------------------------------------------------------
+    def _open_part(self) -> RunLog:
+        path = self.run_dir / f"train-part={self.segment:03d}.mcap"
+        metadata = {"config": {"yaml": OmegaConf.to_yaml(self.cfg, resolve=True)},
+                    "versions": package_versions()}
+        self.segment += 1
+        return RunLog([McapSink(path, metadata)])
+
+    def _checkpoint(self) -> None:
+        model = self.agent.model
+        state = {"model": model.state_dict(), "learner": self.learner.state_dict(),
+                 "env_steps": self.env_steps, "episodes": self.episodes,
+                 "segment": self.segment, "code_lengths": self.agent.code_lengths,
+                 "torch_rng": torch.get_rng_state()}
+        _atomic_save(state, self.run_dir / CHECKPOINT)
+        _atomic_save({"model": model.state_dict(), "code_lengths": self.agent.code_lengths,
+                      "env_steps": self.env_steps}, self.run_dir / WEIGHTS)
+
+    def _resume(self) -> bool:
+        path = self.run_dir / CHECKPOINT
+        if not path.exists():
+            return False
+        state = _load_checkpoint(path)
+        self.agent.model.load_state_dict(state["model"])
+        self.learner.load_state_dict(state["learner"])
+        torch.set_rng_state(state["torch_rng"])
+        self.env_steps, self.episodes = state["env_steps"], state["episodes"]
+        self.segment = state["segment"]
+        for stale in sorted(self.run_dir.glob("train-part=*.mcap")):
+            if int(stale.stem.split("=")[1]) >= self.segment:  # written after the checkpoint
+                stale.rename(stale.with_name(stale.name + ".stale"))
+        self.say(f"resuming from {path} at env step {self.env_steps}")
+        return True
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _plain(node):
+    return OmegaConf.to_container(node, resolve=True)
+
+
+def _env(world, channel):
+    from .world import UAVWorldEnv
+
+    return UAVWorldEnv(world, channel=channel)
+
+
+def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResult:
+    torch.set_num_threads(max(1, int(cfg.train.threads)))
+    return Trainer(cfg, run_dir, progress, log).run()
+
+
+__all__ = ["TrainResult", "Trainer", "train", "train_env_seed", "train_preflight"]

@@ -1,0 +1,141 @@
+"""The twin's ELBO (paper eq. losswm) over replayed sequences, and its diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch.distributions import Independent, Normal, kl_divergence
+
+from .rssm import RSSM, Gaussian, TwinState
+
+
+def training_masks(received: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:
+    """Replace a ``fraction`` of the (..., N) received masks by random subsets of all N tokens.
+
+    The subset size is uniform on 0..N and the subset uniform given its size, so the empty set,
+    single tokens and the full set all occur; the rest keep what the channel delivered.
+    """
+    shape, n = received.shape[:-1], received.shape[-1]
+    size = rng.integers(0, n + 1, shape)
+    ranks = np.argsort(rng.random((*shape, n)), axis=-1).argsort(axis=-1)
+    random = (ranks < size[..., None]).astype(received.dtype)
+    swap = rng.random(shape) < fraction
+    return np.where(swap[..., None], random, received)
+
+
+def observe(twin: RSSM, tokens: Tensor, received: Tensor, prev_action: Tensor, first: Tensor,
+            noise: Tensor | None = None):
+    """Filter a (B, T) batch of slots; the state and action are reset where ``first`` is set.
+
+    ``prev_action[:, t]`` is a_{t−1}. Returns the posterior states (list of T ``TwinState``),
+    the priors and posteriors (lists of ``Gaussian`` or None), and the states *before* each
+    slot (what a counterfactual re-filter of slot t starts from).
+    """
+    batch, length = tokens.shape[:2]
+    embeds = twin.embed(tokens, received)  # the set encoder does not depend on h: one pass
+    state = twin.initial(batch)
+    states, priors, posts, before = [], [], [], []
+    for t in range(length):
+        keep = (1.0 - first[:, t].to(tokens.dtype)).unsqueeze(-1)
+        state = TwinState(state.h * keep, state.u * keep)
+        action = prev_action[:, t] * keep
+        before.append((state, action))
+        state, prior, post = twin.filter_embedded(state, action, embeds[:, t],
+                                                  None if noise is None else noise[:, t])
+        states.append(state)
+        priors.append(prior)
+        posts.append(post)
+    return states, priors, posts, before
+
+
+def kl_terms(prior: Gaussian, post: Gaussian, free_nats: float, stochastic: bool):
+    """(dynamics, representation) terms, each (B,), clipped below at ``free_nats``.
+
+    Stochastic: KL(sg(q) ‖ p) and KL(q ‖ sg(p)) summed over the latent dimensions (DreamerV3's
+    balancing). Deterministic latent: the squared error between prior and posterior means.
+    """
+    if not stochastic:
+        dyn = (prior.mean - post.mean.detach()).pow(2).sum(-1)
+        rep = (prior.mean.detach() - post.mean).pow(2).sum(-1)
+        return dyn, rep
+
+    def dist(g: Gaussian, detach: bool):
+        mean, std = (g.mean.detach(), g.std.detach()) if detach else (g.mean, g.std)
+        return Independent(Normal(mean, std), 1)
+
+    dyn = kl_divergence(dist(post, True), dist(prior, False))
+    rep = kl_divergence(dist(post, False), dist(prior, True))
+    return dyn.clamp(min=free_nats), rep.clamp(min=free_nats)
+
+
+def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float], tuple]:
+    """The negative ELBO of paper eq. (losswm) on a (B, T) batch.
+
+    Returns (loss, metrics, (states, before)): the posterior states and the states before each
+    slot, as ``observe`` gives them, for the actor-critic and the selector to start from.
+
+    Batch keys: ``tokens`` (B, T, N, D) received tokens, ``received`` (B, T, N) the mask the
+    posterior reads, ``full`` (B, T, N, D) all N tokens (decoder target, available under
+    centralised training), ``prev_action`` (B, T, A), ``reward_in`` (B, T) r_{t−1},
+    ``cont`` (B, T) 0 at a terminal slot, ``first`` (B, T).
+
+        L = Σ_t  w_y ‖ŷ_t − y_t‖² + w_r (r̂_{t−1} − r_{t−1})² + w_c BCE(ĉ_t, c_t)
+                 + β_dyn KL_dyn + β_rep KL_rep
+    """
+    p = twin.params
+    states, priors, posts, before = observe(twin, batch["tokens"], batch["received"],
+                                       batch["prev_action"], batch["first"])
+    feats = torch.stack([s.features() for s in states], dim=1)
+    decoded = twin.decode(feats)
+    decoder = (decoded - batch["full"]).pow(2).sum(-1).mean()
+    valid = 1.0 - batch["first"].to(feats.dtype)  # no r_{t−1} at an episode's first slot
+    reward = ((twin.reward(feats) - batch["reward_in"]).pow(2) * valid).sum() / valid.sum().clamp(
+        min=1.0)
+    cont = F.binary_cross_entropy_with_logits(twin.continue_logit(feats), batch["cont"])
+    loss = p.decoder_weight * decoder + p.reward_weight * reward + p.continue_weight * cont
+    metrics = {"twin/decoder": decoder.item(), "twin/reward": reward.item(),
+               "twin/continue": cont.item()}
+    if twin.stoch:
+        stochastic = p.latent == "stochastic"
+        free = p.free_nats if stochastic else 0.0
+        terms = [kl_terms(pr, po, free, stochastic) for pr, po in zip(priors, posts, strict=True)]
+        dyn = torch.stack([d for d, _ in terms], dim=1).mean()
+        rep = torch.stack([r for _, r in terms], dim=1).mean()
+        loss = loss + p.kl_dynamics * dyn + p.kl_representation * rep
+        metrics["twin/kl"] = dyn.item()
+    metrics["twin/loss"] = loss.item()
+    return loss, metrics, (states, before)
+
+
+@torch.no_grad()
+def open_loop_errors(twin: RSSM, batch: dict[str, Tensor], context: int,
+                     gamma: float) -> dict[str, float]:
+    """Open-loop prediction error vs horizon and the imagined-vs-real return gap.
+
+    The first ``context`` slots are filtered; the rest are imagined with the replayed actions
+    and no tokens. Returns ``twin/open_loop_k`` (mean squared token error at horizon k) and
+    ``twin/return_gap`` (mean |Σ γ^k r̂ − Σ γ^k r| over the imagined horizon), over sequences
+    that stay inside one episode.
+    """
+    length = batch["tokens"].shape[1]
+    inside = batch["first"][:, 1:].sum(1) == 0
+    if context >= length or not bool(inside.any()):
+        return {}
+    keys = ("tokens", "received", "prev_action", "first", "full", "reward_in")
+    sub = {k: batch[k][inside] for k in keys}
+    states, *_ = observe(twin, *(sub[k][:, :context] for k in ("tokens", "received",
+                                                                 "prev_action", "first")))
+    state, out = states[-1], {}
+    imagined = real = 0.0
+    for k, t in enumerate(range(context, length), start=1):
+        state = twin.imagine_step(state, sub["prev_action"][:, t])
+        feat = state.features()
+        error = (twin.decode(feat) - sub["full"][:, t]).pow(2).sum(-1).mean()
+        if k in (1, 2, 4, 8, 16):
+            out[f"twin/open_loop_{k}"] = error.item()
+        imagined = imagined + gamma ** (k - 1) * twin.reward(feat)
+        real = real + gamma ** (k - 1) * sub["reward_in"][:, t]
+    out["twin/return_gap"] = (imagined - real).abs().mean().item()
+    return out

@@ -1,0 +1,81 @@
+"""Shapes, variant and loss weights of the digital twin (DESIGN 3.4, paper eq. rssm)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+# variant → (latent, recurrent, posterior reads h_t, training sequence length override)
+# latent: "stochastic" (Gaussian u_t), "deterministic" (u_t is the posterior mean, the prior
+# regresses it) or "none" (no u_t: the received tokens enter the GRU input directly).
+VARIANTS: dict[str, tuple[str, bool, bool, int | None]] = {
+    "rssm": ("stochastic", True, True, None),
+    "deterministic": ("deterministic", True, True, None),
+    "no_stochastic": ("none", True, True, None),
+    "no_recurrent": ("stochastic", False, True, None),
+    "one_step": ("stochastic", True, True, 2),
+    "mbpo_latent": ("deterministic", False, False, None),
+}
+
+
+@dataclass(frozen=True)
+class TwinParams:
+    """The RSSM digital twin; the defaults are the CPU preset (paper hidden width 128).
+
+    ``free_nats``, ``kl_dynamics`` and ``kl_representation`` are DreamerV3's free bits and KL
+    balancing: KL(sg(q) ‖ p) trains the prior, KL(q ‖ sg(p)) regularises the posterior, each
+    clipped below at ``free_nats`` (summed over the latent dimensions). ``submask_fraction`` of
+    the training slots replace the received mask by a uniformly random subset of the full token
+    set (uniform size 0..N), so that counterfactual posteriors q(u | h, B) are in-distribution.
+    """
+
+    variant: str = "rssm"
+    deter_dim: int = 128
+    stoch_dim: int = 32
+    hidden_dim: int = 128
+    min_std: float = 0.1
+    free_nats: float = 1.0
+    kl_dynamics: float = 0.5
+    kl_representation: float = 0.1
+    decoder_weight: float = 1.0
+    reward_weight: float = 1.0
+    continue_weight: float = 1.0
+    submask_fraction: float = 0.5
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"twin.variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if min(self.deter_dim, self.stoch_dim, self.hidden_dim) < 1 or self.min_std <= 0:
+            raise ValueError("twin needs deter_dim, stoch_dim, hidden_dim >= 1 and min_std > 0")
+        if not 0 <= self.submask_fraction <= 1:
+            raise ValueError("twin.submask_fraction must lie in [0, 1]")
+
+    @property
+    def latent(self) -> str:
+        return VARIANTS[self.variant][0]
+
+    @property
+    def recurrent(self) -> bool:
+        return VARIANTS[self.variant][1]
+
+    @property
+    def posterior_reads_state(self) -> bool:
+        return VARIANTS[self.variant][2]
+
+    @property
+    def sequence_length(self) -> int | None:
+        return VARIANTS[self.variant][3]
+
+    @property
+    def feature_dim(self) -> int:
+        return self.deter_dim + (0 if self.latent == "none" else self.stoch_dim)
+
+
+def twin_params_from_dict(values: dict) -> TwinParams:
+    names = {f.name for f in fields(TwinParams)}
+    unknown = sorted(set(values) - names - {"name"})
+    if unknown:
+        raise ValueError(f"twin has no parameter(s) {unknown}")
+    params = {k: v for k, v in values.items() if k in names}
+    if "name" in values and "variant" not in values:
+        params["variant"] = values["name"]
+    return TwinParams(**params)

@@ -1,0 +1,162 @@
+"""The RSSM digital twin of paper eq. (rssm) (DESIGN 3.4).
+
+    h_t  = f_φ(h_{t−1}, u_{t−1}, a_{t−1})      deterministic recurrent state (GRU)
+    ũ_t  ~ p_φ(ũ_t | h_t)                      prior, for token-free imagination
+    u_t  ~ q_φ(u_t | h_t, y_t)                 posterior over the *set* y_t of received tokens
+    ŷ_t  ~ p_φ(ŷ_t | h_t, u_t)                 token decoder (all N positions)
+    r̂_{t−1}, ĉ_t = heads(h_t, u_t)             reward of the slot that led here, continuation
+
+The received set enters through a masked, permutation-invariant set encoder over codebook
+vectors plus position embeddings (``encoder.server_tokens``); the empty set is a valid input.
+Variants (``TwinParams.variant``) change the latent (stochastic / deterministic / none), drop
+the recurrence (h_t from (u_{t−1}, a_{t−1}) only) or the posterior's access to h_t.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .params import TwinParams
+
+
+class TwinState(NamedTuple):
+    h: Tensor  # (B, deter)
+    u: Tensor  # (B, stoch); (B, 0) for the latent-free variant
+
+    def features(self) -> Tensor:
+        return torch.cat([self.h, self.u], dim=-1)
+
+
+class Gaussian(NamedTuple):
+    mean: Tensor
+    std: Tensor
+
+
+def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), nn.LayerNorm(hidden), nn.ELU(),
+                         nn.Linear(hidden, n_out))
+
+
+class SetEncoder(nn.Module):
+    """Masked mean and max pooling of a per-token MLP, plus the received fraction:
+    (B, N, D) tokens and (B, N) 0/1 mask → (B, hidden), invariant to the order of tokens."""
+
+    def __init__(self, token_dim: int, hidden: int, token_hidden: int = 64):
+        super().__init__()
+        # The per-token MLP runs on B × T × N tokens, the bulk of a twin update: kept narrow.
+        self.token = nn.Sequential(nn.Linear(token_dim, token_hidden), nn.ELU(),
+                                   nn.Linear(token_hidden, token_hidden), nn.ELU())
+        self.out = nn.Sequential(nn.Linear(2 * token_hidden + 1, hidden), nn.LayerNorm(hidden),
+                                 nn.ELU())
+
+    def forward(self, tokens: Tensor, received: Tensor) -> Tensor:
+        weight = received.to(tokens.dtype).unsqueeze(-1)
+        x = self.token(tokens) * weight
+        count = weight.sum(dim=-2)
+        mean = x.sum(dim=-2) / count.clamp(min=1.0)
+        peak = torch.where(weight > 0, x, torch.full_like(x, -1e4)).amax(dim=-2)
+        peak = torch.where(count > 0, peak, torch.zeros_like(peak))
+        return self.out(torch.cat([mean, peak, count / received.shape[-1]], dim=-1))
+
+
+class RSSM(nn.Module):
+    """See the module docstring. All methods take and return batch-first tensors."""
+
+    def __init__(self, params: TwinParams, num_tokens: int, token_dim: int, action_dim: int):
+        super().__init__()
+        p = self.params = params
+        self.num_tokens, self.token_dim, self.action_dim = num_tokens, token_dim, action_dim
+        stoch = 0 if p.latent == "none" else p.stoch_dim
+        self.stoch = stoch
+        width = 2 * stoch if p.latent == "stochastic" else stoch
+        self.set_encoder = SetEncoder(token_dim, p.hidden_dim)
+        step_in = stoch + action_dim + (p.hidden_dim if p.latent == "none" else 0)
+        self.step_in = nn.Sequential(nn.Linear(step_in, p.hidden_dim), nn.LayerNorm(p.hidden_dim),
+                                     nn.ELU())
+        self.cell = nn.GRUCell(p.hidden_dim, p.deter_dim) if p.recurrent else \
+            nn.Linear(p.hidden_dim, p.deter_dim)
+        self.prior_head = _mlp(p.deter_dim, p.hidden_dim, width) if stoch else None
+        post_in = p.hidden_dim + (p.deter_dim if p.posterior_reads_state else 0)
+        self.post_head = _mlp(post_in, p.hidden_dim, width) if stoch else None
+        feat = p.feature_dim
+        self.decoder = _mlp(feat, p.hidden_dim, num_tokens * token_dim)
+        self.reward_head = _mlp(feat, p.hidden_dim, 1)
+        self.continue_head = _mlp(feat, p.hidden_dim, 1)
+
+    # ---- one slot -----------------------------------------------------------------------------
+    def initial(self, batch: int) -> TwinState:
+        z = next(self.parameters())
+        return TwinState(z.new_zeros(batch, self.params.deter_dim), z.new_zeros(batch, self.stoch))
+
+    def embed(self, tokens: Tensor, received: Tensor) -> Tensor:
+        return self.set_encoder(tokens, received)
+
+    def transition(self, state: TwinState, action: Tensor, embed: Tensor | None = None) -> Tensor:
+        """h_t from (h_{t−1}, u_{t−1}, a_{t−1}); the latent-free variant also reads y_t here."""
+        parts = [state.u, action]
+        if self.params.latent == "none":
+            parts.append(embed if embed is not None else self._empty_embed(action.shape[0]))
+        x = self.step_in(torch.cat(parts, dim=-1))
+        return self.cell(x, state.h) if self.params.recurrent else torch.tanh(self.cell(x))
+
+    def prior(self, h: Tensor) -> Gaussian | None:
+        return self._gaussian(self.prior_head(h)) if self.stoch else None
+
+    def posterior(self, h: Tensor, embed: Tensor) -> Gaussian | None:
+        if not self.stoch:
+            return None
+        x = torch.cat([h, embed], dim=-1) if self.params.posterior_reads_state else embed
+        return self._gaussian(self.post_head(x))
+
+    def sample(self, dist: Gaussian | None, noise: Tensor | None, batch: int) -> Tensor:
+        """u = mean + std · ε (stochastic) or the mean (deterministic); ε given → reproducible."""
+        if dist is None:
+            return self.initial(batch).u
+        if self.params.latent == "deterministic":
+            return dist.mean
+        eps = torch.randn_like(dist.mean) if noise is None else noise
+        return dist.mean + dist.std * eps
+
+    def filter(self, state: TwinState, action: Tensor, tokens: Tensor, received: Tensor,
+               noise: Tensor | None = None) -> tuple[TwinState, Gaussian | None, Gaussian | None]:
+        """One server-side belief update with the tokens of slot t: (state_t, prior, posterior)."""
+        return self.filter_embedded(state, action, self.embed(tokens, received), noise)
+
+    def filter_embedded(self, state: TwinState, action: Tensor, embed: Tensor,
+                        noise: Tensor | None = None):
+        """``filter`` with the received set already embedded (a whole sequence at once)."""
+        h = self.transition(state, action, embed)
+        prior, post = self.prior(h), self.posterior(h, embed)
+        return TwinState(h, self.sample(post, noise, h.shape[0])), prior, post
+
+    def imagine_step(self, state: TwinState, action: Tensor,
+                     noise: Tensor | None = None) -> TwinState:
+        """One prior step: nothing received (the latent-free variant sees the empty set)."""
+        h = self.transition(state, action)
+        return TwinState(h, self.sample(self.prior(h), noise, h.shape[0]))
+
+    # ---- heads --------------------------------------------------------------------------------
+    def decode(self, features: Tensor) -> Tensor:
+        return self.decoder(features).unflatten(-1, (self.num_tokens, self.token_dim))
+
+    def reward(self, features: Tensor) -> Tensor:
+        return self.reward_head(features).squeeze(-1)
+
+    def continue_logit(self, features: Tensor) -> Tensor:
+        return self.continue_head(features).squeeze(-1)
+
+    # ---- helpers ------------------------------------------------------------------------------
+    def _gaussian(self, out: Tensor) -> Gaussian:
+        if self.params.latent == "deterministic":
+            return Gaussian(out, torch.zeros_like(out))
+        mean, raw = out.chunk(2, dim=-1)
+        return Gaussian(mean, F.softplus(raw) + self.params.min_std)
+
+    def _empty_embed(self, batch: int) -> Tensor:
+        z = next(self.parameters())
+        return self.embed(z.new_zeros(batch, self.num_tokens, self.token_dim),
+                          z.new_zeros(batch, self.num_tokens))
