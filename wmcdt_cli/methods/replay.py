@@ -16,7 +16,7 @@ from ..semantics import monte_carlo_returns
 
 FIELDS = {  # name → (dtype, per-entry shape key)
     "image": (np.uint8, "image"), "proprio": (np.float32, "proprio"),
-    "received": (np.int8, "tokens"), "action": (np.float32, "action"),
+    "received": (np.int8, "tokens"), "lost": (np.bool_, ()), "action": (np.float32, "action"),
     "reward_in": (np.float32, ()), "cont": (np.float32, ()), "first": (np.bool_, ()),
     "ret": (np.float32, ()), "ret_known": (np.bool_, ()),
 }
@@ -37,9 +37,10 @@ class EpisodeReplay:
         self.open: list[int] = []  # physical rows of the episode being recorded
 
     def add(self, image, proprio, received, action, reward_in: float, cont: bool,
-            first: bool) -> None:
+            first: bool, lost: bool = False) -> None:
         row = self.head
-        values = {"image": image, "proprio": proprio, "received": received, "action": action,
+        values = {"image": image, "proprio": proprio, "received": received, "lost": lost,
+                  "action": action,
                   "reward_in": reward_in, "cont": float(cont), "first": first, "ret": 0.0,
                   "ret_known": False}
         for key, value in values.items():

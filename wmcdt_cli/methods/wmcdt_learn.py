@@ -12,9 +12,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..control import dinkelbach_price
-from ..selection import fit_budget, reverse_prune, twin_returns
+from ..selection import fit_budget, gate_priority, reverse_prune, twin_returns
 from ..semantics import encoder_loss, nearest_codes
-from ..twin import TwinState, open_loop_errors, training_masks, twin_loss
+from ..twin import TwinState, observe, open_loop_errors, training_masks, twin_loss
 from .replay import EpisodeReplay
 from .wmcdt import WmcdtAgent, selector_bits
 
@@ -67,9 +67,10 @@ class WmcdtLearner:
         """Append slot t (and, at the episode's end, the final observation) to the replay."""
         n = self.agent.fixed.shape[0]
         received = slot.reception.received if slot.reception is not None else np.zeros(n)
+        lost = slot.reception is not None and bool(np.any(slot.reception.lost))
         first = self.previous_reward is None
         self.replay.add(slot.obs["image"], slot.obs["proprio"], received, slot.action,
-                        0.0 if first else self.previous_reward, True, first)
+                        0.0 if first else self.previous_reward, True, first, lost)
         self.previous_reward = slot.reward
         if slot.terminated or slot.truncated:
             self.replay.add(slot.next_obs["image"], slot.next_obs["proprio"], np.zeros(n),
@@ -124,12 +125,12 @@ class WmcdtLearner:
         the encoder; returns the metrics (raises ``NonFiniteLoss`` on NaN/inf)."""
         start = time.perf_counter()
         batch = self.batch()
-        loss, metrics, (states, before) = twin_loss(self.model.twin, batch)
+        loss, metrics, (states, _) = twin_loss(self.model.twin, batch)
         self._step("twin", loss, self.model.twin)
         metrics.update(self._control(states, batch))
         if self.agent.selector.learned and self.updates % self.p.gate_every == 0 and \
                 int(self.model.env_steps) >= self.p.gate_start_steps:
-            metrics.update(self._gate(batch, before))
+            metrics.update(self._gate(batch))
         if self.p.encoder_every and self.model.encoder.trainable and \
                 self.updates % self.p.encoder_every == 0:
             metrics.update(self._encoder(batch["raw"]))
@@ -184,11 +185,21 @@ class WmcdtLearner:
         encoder.eval()
         return metrics
 
-    def _gate(self, batch, before) -> dict[str, float]:
-        """BCE of the gate toward B*_t, the reverse-pruned subsets of ``gate_batch`` slots."""
+    def _gate(self, batch) -> dict[str, float]:
+        """BCE of the gate toward B*_t, the reverse-pruned subsets of ``gate_batch`` slots.
+
+        The belief that CIV̂ starts from is re-filtered with what the *current* gate sends (minus
+        the packets the channel lost), not with the replayed masks: the value of slot t's
+        tokens depends on what the history already told the server, and under a gate that
+        sends little the history is poor. Judging tokens against a history of full packets
+        makes each one look redundant, and the gate then learns to send nothing.
+        """
         b, length = batch["first"].shape
-        pick = self.rng.choice(b * length, size=min(self.p.gate_batch, b * length), replace=False)
-        rows, cols = pick // length, pick % length
+        before = self._on_policy_history(batch)
+        late = np.arange(length // 2, length)  # slots with at least L/2 of history
+        pick = self.rng.choice(b * len(late), size=min(self.p.gate_batch, b * len(late)),
+                               replace=False)
+        rows, cols = pick // len(late), late[pick % len(late)]
         full = batch["full"][rows, cols]
         h = torch.stack([s.h for s, _ in before]).detach()  # (L, B, deter)
         u = torch.stack([s.u for s, _ in before]).detach()
@@ -201,6 +212,19 @@ class WmcdtLearner:
         kept = targets.sum(1).mean()
         return {"selector/bce": loss.item(), "selector/kept_tokens": float(kept),
                 "selector/civ_mean": float(np.nanmean(civ)) if np.isfinite(civ).any() else 0.0}
+
+    @torch.no_grad()
+    def _on_policy_history(self, batch) -> list:
+        full = batch["full"]
+        probs = torch.sigmoid(self.model.gate(full)).numpy()
+        agent, budget = self.agent, self.agent.context.budget
+        sent = np.stack([[fit_budget(gate_priority(p), agent.fixed, budget) for p in row]
+                         for row in probs]).astype(np.float32)
+        sent *= ~batch["raw"]["lost"][..., None]
+        mask = torch.from_numpy(sent)
+        _, _, _, before = observe(self.model.twin, full * mask.unsqueeze(-1), mask,
+                                  batch["prev_action"], batch["first"])
+        return before
 
     def _targets(self, full, state, prev, probs) -> tuple[np.ndarray, np.ndarray]:
         agent, twin, actor = self.agent, self.model.twin, self.model.ac.actor
