@@ -6,18 +6,18 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_cli import assert_one_line_error
 
 from wmcdt_cli.cli import app
 from wmcdt_cli.runlog import read_topics
-
-from .test_cli import assert_one_line_error
 
 # A few hundred env steps on the easy world with a toy-sized stage 1: the machinery, not skill.
 TINY = ["world=easy", "pretrain.transitions=600", "pretrain.steps=10", "train.env_steps=240",
         "train.eval_every=120", "train.eval_episodes=1", "train.checkpoint_every=120",
         "method.prefill_steps=64", "method.sequence_length=16", "method.batch_size=4",
         "method.train_every=16", "method.imagine_starts=16", "method.gate_batch=2",
-        "method.gate_every=1", "method.encoder_every=1", "method.encoder_batch=8",
+        "method.gate_every=1", "method.gate_start_steps=0", "method.encoder_every=1",
+        "method.encoder_batch=8",
         "progress=false"]
 RUN = Path("default/wmcdt-civ/budget=96/seed=0")
 
@@ -109,13 +109,17 @@ def test_training_is_deterministic(tmp_path, runner, monkeypatch):
 @pytest.mark.parametrize("args, needles", [
     (["--budget", "4"], ["budget=4", "fits no token"]),
     (["twin.variant=gru"], ["twin.variant"]),
-    (["method=oracle"], ["not trained by `wmcdt train`"]),
     (["method.price_mode=sometimes"], ["price_mode"]),
     (["train.env_steps=0"], ["train.env_steps"]),
 ])
 def test_bad_training_input_is_one_line(runner, runs_root, args, needles):
     assert_one_line_error(invoke(runner, "train", *TINY, *args), *needles)
     assert not runs_root.exists() or not any(runs_root.rglob("*.mcap"))
+
+
+def test_a_method_that_does_not_learn_cannot_be_trained(runner, runs_root):
+    assert_one_line_error(invoke(runner, "train", "method=oracle", "world=easy"),
+                          "not trained by `wmcdt train`")
 
 
 def test_eval_without_a_trained_model_says_so(runner, runs_root):
@@ -143,10 +147,13 @@ def test_a_nan_loss_stops_with_one_line_and_keeps_the_last_checkpoint(runner, ru
     def poisoned(twin, batch):
         loss, metrics, states = real(twin, batch)
         calls.append(1)
-        return (loss * float("nan") if len(calls) > 8 else loss), metrics, states
+        return (loss * float("nan") if len(calls) > 12 else loss), metrics, states
 
     monkeypatch.setattr(wmcdt_learn, "twin_loss", poisoned)
-    result = invoke(runner, "train", *TINY)
-    assert_one_line_error(result, "twin loss is nan", "last good checkpoint")
+    result = invoke(runner, "train", *TINY, "train.env_steps=400")  # NaN at env step 256
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and result.stderr.strip().splitlines()[-1] == errors[0]
+    assert "twin loss is nan" in errors[0] and "last good checkpoint" in errors[0]
     state = torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)
-    assert 120 <= state["env_steps"] < 240
+    assert 120 <= state["env_steps"] < 256

@@ -10,8 +10,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from .errors import UserError
 
-# Keys that may differ between two commands sharing a run directory.
-VOLATILE_KEYS = ("eval", "force", "progress", "run_dir", "runs_root")
+# Keys that may differ between two commands sharing a run directory (``train`` holds loop
+# settings only, so a finished run can be continued with more env steps).
+VOLATILE_KEYS = ("eval", "force", "progress", "run_dir", "runs_root", "train")
 
 
 def stored_identity(cfg: dict) -> dict:

@@ -143,7 +143,7 @@ class WmcdtLearner:
 
     def _step(self, name: str, loss: Tensor, module: nn.Module) -> None:
         if not torch.isfinite(loss):
-            raise NonFiniteLoss(f"the {name} loss is {float(loss)}")
+            raise NonFiniteLoss(f"the {name} loss is {float(loss.detach())}")
         optimizer = self.optimizers[name]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
