@@ -19,9 +19,10 @@ method:
   encoder_lr: 0.00003        # stage-2 L_enc fine-tuning
   encoder_every: 4           # updates between L_enc steps (0: encoder frozen after stage 1)
   encoder_batch: 64
-  gate_start_steps: 10000    # env steps before the gate trains (CIV needs a twin that reads tokens)
+  gate_start_steps: 20000    # env steps before the gate trains (CIV needs a twin that reads tokens)
   gate_every: 4              # updates between gate steps
   gate_batch: 8              # slots reverse-pruned per gate step
+  civ_bootstrap: true        # Q̂_t = H-step twin return + γ^H V(s_H) (the long-term return of eq. CIV)
   imagine_starts: 128        # posterior states (of B x L) that start imagined rollouts
   grad_clip: 100.0
   price_mode: adaptive       # adaptive: α ← max(0, R̂/(Ĉ+ε)) each stage | fixed: α = price_value

@@ -42,9 +42,10 @@ class WmcdtParams:
     encoder_lr: float = 3e-5
     encoder_every: int = 4  # updates between stage-2 L_enc steps (0: frozen after stage 1)
     encoder_batch: int = 64
-    gate_start_steps: int = 10_000  # env steps before the gate trains: the twin learns first
+    gate_start_steps: int = 20_000  # env steps before the gate trains: the twin learns first
     gate_every: int = 4  # updates between gate (selector) steps
     gate_batch: int = 8  # slots whose B*_t is computed by reverse pruning per gate step
+    civ_bootstrap: bool = True  # Q̂_t adds γ^H V(s_H) to the H-step twin return
     imagine_starts: int = 128  # posterior states (of B × L) that start imagined rollouts
     grad_clip: float = 100.0
     price_mode: str = "adaptive"  # adaptive: Dinkelbach α each stage; fixed: α = price_value

@@ -35,6 +35,18 @@ def frozen(module: nn.Module):
             p.requires_grad_(flag)
 
 
+def balanced_bce(logits: Tensor, targets: Tensor) -> Tensor:
+    """BCE toward b* with the kept tokens weighted by (#dropped / #kept) of the batch.
+
+    B*_t is small and changes from slot to slot, so a plain BCE gate learns p < ½ for every
+    token and TopM ∩ {p > ½} sends nothing at all; balanced, a token kept more often than the
+    average token crosses ½. Slots whose B* is empty or full still count, with weight 1.
+    """
+    kept = targets.sum()
+    weight = ((targets.numel() - kept) / kept.clamp(min=1.0)).clamp(min=1.0)
+    return F.binary_cross_entropy_with_logits(logits, targets, pos_weight=weight)
+
+
 class WmcdtLearner:
     """Holds the replay, optimisers and counters; ``record`` slots, ``update`` from replay."""
 
@@ -207,7 +219,7 @@ class WmcdtLearner:
         prev = torch.stack([a for _, a in before])[cols, rows]
         logits = self.model.gate(full)
         targets, civ = self._targets(full, state, prev, torch.sigmoid(logits).detach().numpy())
-        loss = F.binary_cross_entropy_with_logits(logits, torch.from_numpy(targets).float())
+        loss = balanced_bce(logits, torch.from_numpy(targets).float())
         self._step("gate", loss, self.model.gate)
         kept = targets.sum(1).mean()
         return {"selector/bce": loss.item(), "selector/kept_tokens": float(kept),
@@ -233,11 +245,13 @@ class WmcdtLearner:
         initial = np.stack([fit_budget(p, agent.fixed, budget) for p in probs])
         if kind == "no_civ":
             return self._saliency_targets(full, state, prev, initial), np.full(probs.shape, np.nan)
-        horizon = 1 if kind == "myopic_voi" else self.p.horizon
+        myopic = kind == "myopic_voi"  # the one-slot value of information: no bootstrap
+        horizon = 1 if myopic else self.p.horizon
+        critic = self.model.ac.slow_critic if self.p.civ_bootstrap and not myopic else None
 
         def q(masks: np.ndarray) -> np.ndarray:
             return twin_returns(twin, actor, state, prev, full, torch.from_numpy(masks),
-                                horizon, self.gamma, self.generator).numpy()
+                                horizon, self.gamma, self.generator, critic).numpy()
 
         return reverse_prune(q, initial, codes_lengths, float(self.model.alpha), budget,
                              priced=kind != "no_per_bit", iterative=kind != "no_reverse_pruning")

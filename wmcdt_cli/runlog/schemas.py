@@ -120,7 +120,8 @@ EPISODE_SCHEMA = _object_schema(
         "budget": _integer("Bit budget of the run, bit/slot."),
         "seed": _integer("Run seed (agent, training); the unit of the confidence intervals."),
         "env_seed": _integer("Seed passed to env.reset for this episode."),
-        "env_steps": _integer("Environment steps taken by the run so far, incl. this episode."),
+        "env_steps": _integer("train: env steps of the run so far, incl. this episode; eval: "
+                              "env steps the evaluated policy was trained for."),
         "length": _integer("Number of steps T in the episode."),
         "return": _number("Undiscounted return, sum_t r_t."),
         "discounted_return": _number("Discounted return, sum_{t=0}^{T-1} gamma^t r_t."),

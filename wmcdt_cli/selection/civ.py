@@ -114,13 +114,16 @@ def _fit(active: np.ndarray, gamma: np.ndarray, lengths: np.ndarray, budget_bits
 
 @torch.no_grad()
 def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, masks: Tensor,
-                 horizon: int, gamma: float, generator: torch.Generator | None = None) -> Tensor:
+                 horizon: int, gamma: float, generator: torch.Generator | None = None,
+                 critic=None) -> Tensor:
     """Q̂_t(B) for every subset: (K, S) from (K, S, N) masks (paper Sec. IV-E).
 
     Each subset re-filters slot t from the same state ``before`` (K) and a_{t−1}, with only the
     tokens of B received, then rolls the prior ``horizon`` steps under π²; the rewards are
     summed as Σ_τ γ^τ (Π ĉ) r̂_τ. All S subsets of a slot share one draw of every noise
-    (common random numbers), so Q̂(B) − Q̂(B ∖ {n}) is the effect of token n alone.
+    (common random numbers), so Q̂(B) − Q̂(B ∖ {n}) is the effect of token n alone. With a
+    ``critic``, γ^H (Π ĉ) V(s_H) is added: CIV (paper eq. CIV) is a difference of long-term
+    returns, and H = 10 slots (5 s) is short of an episode.
     """
     from ..control import imagine
     from ..twin import TwinState
@@ -144,4 +147,7 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     cont = torch.sigmoid(twin.continue_logit(after))
     alive = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), cont[:-1]]), 0)
     discounts = gamma ** torch.arange(horizon, dtype=after.dtype)[:, None]
-    return (discounts * alive * twin.reward(after)).sum(0).reshape(k, s)
+    q = (discounts * alive * twin.reward(after)).sum(0)
+    if critic is not None:
+        q = q + gamma ** horizon * alive[-1] * cont[-1] * critic(after[-1])
+    return q.reshape(k, s)
