@@ -12,11 +12,11 @@ import pytest
 from wmcdt_cli.cli import app
 from wmcdt_cli.runlog import read_topics
 
-ENV_STEPS = 9000
+ENV_STEPS = 10000
 SETTINGS = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
             "pretrain.steps=600", f"train.env_steps={ENV_STEPS}", "train.eval_every=3000",
             "train.eval_episodes=5", "train.checkpoint_every=100000", "method.prefill_steps=1000",
-            "method.gate_start_steps=5000", "progress=false"]
+            "method.gate_start_steps=6000", "progress=false"]
 
 
 @pytest.mark.slow
