@@ -32,5 +32,5 @@ method:
   horizon: 10                # H (paper: 10)
   lam: 0.95
   hidden_dim: 128
-  entropy: 0.0003
+  entropy: 0.001              # β of the squashed-entropy bonus
   explore_noise: true

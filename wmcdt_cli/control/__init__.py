@@ -8,9 +8,10 @@ from .actor_critic import (
     ReturnScale,
     gaussian_entropy,
     imagine,
+    squashed_entropy,
 )
 from .returns import dinkelbach_price, discounted_return, lambda_return
 
 __all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
            "dinkelbach_price", "discounted_return", "gaussian_entropy", "imagine",
-           "lambda_return"]
+           "lambda_return", "squashed_entropy"]

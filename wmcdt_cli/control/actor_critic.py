@@ -27,7 +27,7 @@ class ControlParams:
     horizon: int = 10
     lam: float = 0.95
     hidden_dim: int = 128
-    entropy: float = 3e-4  # β of the entropy bonus, on normalised returns
+    entropy: float = 1e-3  # β of the (squashed) entropy bonus, on normalised returns
     min_std: float = 0.1
     max_std: float = 1.0
     critic_ema: float = 0.02  # per update, slow critic ← (1 − τ) slow + τ critic
@@ -71,8 +71,19 @@ class Actor(nn.Module):
 
 
 def gaussian_entropy(std: Tensor) -> Tensor:
-    """Entropy of the pre-tanh Gaussian, summed over action dimensions (the bonus's proxy)."""
+    """Entropy of the pre-tanh Gaussian, summed over action dimensions."""
     return (0.5 * math.log(2 * math.pi * math.e) + std.log()).sum(-1)
+
+
+def squashed_entropy(std: Tensor, action: Tensor) -> Tensor:
+    """One-sample entropy of a = tanh(u): H(u) + Σ log(1 − a²) (the change of variables).
+
+    The Gaussian's entropy alone does not see the squashing; this one falls steeply as an
+    action nears ±1, so the bonus keeps the policy out of tanh saturation, where neither the
+    dynamics gradient nor exploration can move it (we saw a policy parked at v_f = 0,
+    v_z = −3 m/s, ω = +1 rad/s, spinning on the floor, for thousands of steps).
+    """
+    return gaussian_entropy(std) + torch.log1p(-action.pow(2) + 1e-6).sum(-1)
 
 
 class Critic(nn.Module):
@@ -138,7 +149,7 @@ class ImaginationAC(nn.Module):
         start slot, whose rollout carries no weight.
         """
         p = self.params
-        feats, _, stds = imagine(twin, self.actor, start, p.horizon)
+        feats, actions, stds = imagine(twin, self.actor, start, p.horizon)
         after = feats[1:]
         with torch.no_grad():
             cost = bits(after)
@@ -149,7 +160,7 @@ class ImaginationAC(nn.Module):
         returns = lambda_return(shaped, values, cont, gamma, p.lam)
         weight = torch.cumprod(torch.cat([start_cont[None], cont[:-1]]), 0).detach()
         scale = self.scale.update(returns)
-        entropy = gaussian_entropy(stds)
+        entropy = squashed_entropy(stds, actions)
         actor_loss = -(weight * (returns / scale + p.entropy * entropy)).mean()
         value = self.critic(feats[:-1].detach())
         critic_loss = 0.5 * (weight * (value - returns.detach()).pow(2)).mean()
@@ -169,4 +180,4 @@ class ImaginationAC(nn.Module):
 
 
 __all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
-           "gaussian_entropy", "imagine"]
+           "gaussian_entropy", "imagine", "squashed_entropy"]

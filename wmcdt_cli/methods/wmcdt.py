@@ -55,7 +55,7 @@ class WmcdtParams:
     horizon: int = 10  # H of imagination and of CIV rollouts (control.horizon)
     lam: float = 0.95
     hidden_dim: int = 128
-    entropy: float = 3e-4
+    entropy: float = 1e-3
     explore_noise: bool = True  # sample π² while training (deterministic mean at evaluation)
 
     def __post_init__(self):
