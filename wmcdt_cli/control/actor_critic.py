@@ -28,6 +28,7 @@ class ControlParams:
     lam: float = 0.95
     hidden_dim: int = 128
     entropy: float = 1e-3  # β of the (squashed) entropy bonus, on normalised returns
+    mean_regulariser: float = 1e-3  # c of c·E[μ²] on the pre-tanh mean (SAC's mean_reg)
     min_std: float = 0.1
     max_std: float = 1.0
     critic_ema: float = 0.02  # per update, slow critic ← (1 − τ) slow + τ critic
@@ -150,6 +151,8 @@ class ImaginationAC(nn.Module):
         """
         p = self.params
         feats, actions, stds = imagine(twin, self.actor, start, p.horizon)
+        # Kept near the responsive range of tanh: a saturated action has no gradient left.
+        mean_penalty = self.actor(feats[:-1].detach())[0].pow(2).mean()
         after = feats[1:]
         with torch.no_grad():
             cost = bits(after)
@@ -161,7 +164,8 @@ class ImaginationAC(nn.Module):
         weight = torch.cumprod(torch.cat([start_cont[None], cont[:-1]]), 0).detach()
         scale = self.scale.update(returns)
         entropy = squashed_entropy(stds, actions)
-        actor_loss = -(weight * (returns / scale + p.entropy * entropy)).mean()
+        actor_loss = -(weight * (returns / scale + p.entropy * entropy)).mean() + \
+            p.mean_regulariser * mean_penalty
         value = self.critic(feats[:-1].detach())
         critic_loss = 0.5 * (weight * (value - returns.detach()).pow(2)).mean()
         metrics = {"control/actor": actor_loss.item(), "control/critic": critic_loss.item(),
