@@ -15,8 +15,6 @@ from wmcdt_cli.selection.civ import twin_returns
 from wmcdt_cli.semantics import monte_carlo_returns
 from wmcdt_cli.twin import RSSM, TwinParams, TwinState
 
-torch.set_num_threads(1)
-
 N = 8
 V = np.array([3.0, -1.0, 0.5, 0.0, 2.0, -0.2, 0.05, 1.0])  # token values of an additive Q
 BIG = 10_000

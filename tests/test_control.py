@@ -21,8 +21,6 @@ from wmcdt_cli.control import (
 )
 from wmcdt_cli.twin import RSSM, TwinParams
 
-torch.set_num_threads(1)
-
 F64 = torch.float64
 
 

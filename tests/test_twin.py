@@ -19,8 +19,6 @@ from wmcdt_cli.twin import (
     twin_params_from_dict,
 )
 
-torch.set_num_threads(1)
-
 B, T, N, D, A = 3, 5, 8, 8, 3
 
 

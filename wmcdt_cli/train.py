@@ -234,8 +234,14 @@ def _env(world, channel):
 
 
 def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResult:
+    """Train with ``train.threads`` torch threads (restored afterwards: results depend on the
+    thread count, and the caller's process may go on to other work)."""
+    threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.train.threads)))
-    return Trainer(cfg, run_dir, progress, log).run()
+    try:
+        return Trainer(cfg, run_dir, progress, log).run()
+    finally:
+        torch.set_num_threads(threads)
 
 
 __all__ = ["TrainResult", "Trainer", "train", "train_env_seed", "train_preflight"]
