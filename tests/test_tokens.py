@@ -14,7 +14,7 @@ from wmcdt_cli.runlog import read_topics
 # Small enough for the test suite; the defaults (5e4 transitions, 2000 updates) are benchmarked.
 TINY = ["world=easy", "pretrain.transitions=3000", "pretrain.steps=150",
         "method.demo_transitions=3000", "method.train_steps=400"]
-WORLD = {"name": "easy", "goal_distance_m": 40.0, "max_slots": 100, "n_obstacles": 15}
+WORLD = {"name": "easy", "goal_distance_m": 40.0, "max_slots": 100, "n_obstacles": 6}
 
 
 @pytest.fixture(scope="module")

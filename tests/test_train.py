@@ -157,3 +157,34 @@ def test_a_nan_loss_stops_with_one_line_and_keeps_the_last_checkpoint(runner, ru
     assert "twin loss is nan" in errors[0] and "last good checkpoint" in errors[0]
     state = torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)
     assert 120 <= state["env_steps"] < 256
+
+
+@pytest.mark.slow
+def test_sigterm_finishes_the_episode_checkpoints_and_the_run_resumes(runner, runs_root):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = [sys.executable, "-m", "wmcdt_cli", "train", *TINY, "train.env_steps=100000"]
+    proc = subprocess.Popen(args, env={**os.environ, "WMCDT_RUNS_ROOT": str(runs_root)},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    part = runs_root / RUN / "train-part=000.mcap"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and (not part.exists() or part.stat().st_size < 60_000):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert "stopping after this episode" in stderr
+    state = torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)
+    steps = state["env_steps"]
+    assert 0 < steps < 100_000
+    episodes = [e for part in sorted((runs_root / RUN).glob("train-part=*.mcap"))
+                for e in read_topics(part, ["/episode"]).records["/episode"]
+                if e["mode"] == "train"]
+    assert episodes[-1]["env_steps"] == steps  # the checkpoint closes the last whole episode
+    resumed = invoke(runner, "train", *TINY, f"train.env_steps={steps + 50}")
+    assert resumed.exit_code == 0, resumed.output
+    assert torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)["env_steps"] > steps

@@ -11,6 +11,8 @@ episodes (env seeds ``eval.seed_base + i``) is played with the deterministic pol
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,18 +100,19 @@ class Trainer:
         next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
         log = self._open_part()
         try:
-            if not resumed:
-                self._evaluate(log)
-            while self.env_steps < self.target:
-                self._train_episode(log)
-                if self.env_steps >= next_eval or self.env_steps >= self.target:
+            with _StopRequest(self.say) as stop:
+                if not resumed:
                     self._evaluate(log)
-                    next_eval = self._next(int(self.cfg.train.eval_every))
-                if self.env_steps >= next_checkpoint and self.env_steps < self.target:
-                    log.close()
-                    self._checkpoint()
-                    next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
-                    log = self._open_part()
+                while self.env_steps < self.target and not stop.requested:
+                    self._train_episode(log)
+                    if self.env_steps >= next_eval or self.env_steps >= self.target:
+                        self._evaluate(log)
+                        next_eval = self._next(int(self.cfg.train.eval_every))
+                    if self.target > self.env_steps >= next_checkpoint and not stop.requested:
+                        log.close()
+                        self._checkpoint()
+                        next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
+                        log = self._open_part()
         except NonFiniteLoss as exc:
             log.close()
             raise UserError(f"training stopped at env step {self.env_steps}: {exc}; the last "
@@ -215,6 +218,30 @@ class Trainer:
                 stale.rename(stale.with_name(stale.name + ".stale"))
         self.say(f"resuming from {path} at env step {self.env_steps}")
         return True
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM while training: finish the episode, checkpoint, stop (run again to resume).
+    A second signal interrupts at once, as usual."""
+
+    def __init__(self, say):
+        self.say, self.requested, self.saved = say, False, {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.say("stopping after this episode to write a checkpoint (signal again to abort)")
+
+    def __enter__(self) -> _StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
 
 
 def _atomic_save(obj, path: Path) -> None:
