@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from wmcdt_cli.channel import make_channel
 from wmcdt_cli.loop import EpisodeSpec, run_episode
 from wmcdt_cli.methods import MethodContext, WmcdtAgent
 from wmcdt_cli.methods.wmcdt import WmcdtModel
@@ -38,7 +39,8 @@ def make_agent(selector: str = "civ") -> WmcdtAgent:
 
 
 def latency(agent: WmcdtAgent, slots: int = 3000) -> dict[str, float]:
-    env = UAVWorldEnv()
+    world = WorldParams()
+    env = UAVWorldEnv(world, channel=make_channel({"name": "uav_fading"}, world))
     obs, info = env.reset(seed=0)
     state = agent.reset(info, 0)
     times = {"packet": [], "act": []}
@@ -63,7 +65,9 @@ def latency(agent: WmcdtAgent, slots: int = 3000) -> dict[str, float]:
 
 def update_cost(agent: WmcdtAgent, updates: int = 40) -> dict[str, float]:
     learner = WmcdtLearner(agent, 0.99, 0)
-    env, log = UAVWorldEnv(), RunLog([MemorySink()])
+    world = WorldParams()
+    env = UAVWorldEnv(world, channel=make_channel({"name": "uav_fading"}, world))
+    log = RunLog([MemorySink()])
     agent.explore = True
     episode = 0
     while learner.replay.size < 2000:
