@@ -188,11 +188,12 @@ class WmcdtAgent:
         if not self.selector.learned:
             codes, scores = token_scores(encoder, image, proprio, self.selector.needs, 1.0)
             return codes[0], None if scores is None else scores[0]
-        codes, _ = encoder.agent_tokens(image, proprio)
-        full = encoder.tokens(encoder.codebook[codes])
-        return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
+        with torch.inference_mode():  # no saliency here, so autograd can be off entirely
+            codes, _ = encoder.agent_tokens(image, proprio)
+            full = encoder.tokens(encoder.codebook[codes])
+            return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
         n = self.fixed.shape[0]
         received = np.zeros(n, np.int8) if reception is None else reception.received
@@ -202,7 +203,9 @@ class WmcdtAgent:
         twin = self.model.twin
         noise = torch.randn(1, twin.stoch, generator=self.generator) if self.explore \
             else torch.zeros(1, twin.stoch)  # evaluation: the posterior mean
-        belief, _, _ = twin.filter(state["twin"], state["action"], tokens, mask.float(), noise)
+        embed = twin.embed(tokens, mask.float())
+        belief, _, _ = twin.filter_embedded(state["twin"], state["action"], embed, noise,
+                                            with_prior=False)
         feat = belief.features()
         if self.explore:
             eps = torch.randn(1, 3, generator=self.generator)

@@ -127,10 +127,12 @@ class RSSM(nn.Module):
         return self.filter_embedded(state, action, self.embed(tokens, received), noise)
 
     def filter_embedded(self, state: TwinState, action: Tensor, embed: Tensor,
-                        noise: Tensor | None = None):
-        """``filter`` with the received set already embedded (a whole sequence at once)."""
+                        noise: Tensor | None = None, with_prior: bool = True):
+        """``filter`` with the received set already embedded (a whole sequence at once);
+        ``with_prior=False`` skips the prior, which acting online does not need."""
         h = self.transition(state, action, embed)
-        prior, post = self.prior(h), self.posterior(h, embed)
+        prior = self.prior(h) if with_prior else None
+        post = self.posterior(h, embed)
         return TwinState(h, self.sample(post, noise, h.shape[0])), prior, post
 
     def imagine_step(self, state: TwinState, action: Tensor,
