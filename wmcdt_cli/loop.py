@@ -55,7 +55,6 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
     """
     obs, info = env.reset(seed=spec.env_seed)
     state = agent.reset(info, spec.agent_seed)
-    no_codes = np.zeros(spec.n_tokens, np.int64)
     totals = _Totals(spec.gamma)
     done = truncated = False
     while not done:
@@ -72,18 +71,8 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
         if on_slot is not None:
             on_slot(Slot(previous, packet, reception if packet is not None else None, action,
                          float(reward), bool(terminated), bool(truncated), obs))
-        pose = info["pose"]
-        log.write("/step", {
-            "episode": spec.episode, "t": totals.length, "x": pose["x"], "y": pose["y"],
-            "z": pose["z"], "yaw": pose["yaw"], "action": env.scale_action(action),
-            "reward": reward, "distance": info["distance"], "bits": bits,
-            "mask": packet.mask if packet is not None else reception.received,
-            "codes": np.where(packet.mask, packet.codes, 0) if packet is not None else no_codes,
-            "received": reception.received,
-            "lost": reception.lost, "snr_db": reception.snr_db, "per": reception.per,
-            "los": reception.los,
-            "budget": spec.budget, "terminated": terminated, "truncated": truncated,
-        })  # fmt: skip
+        log.write("/step", _step_record(env, spec, totals.length, action, reward, info, packet,
+                                        reception, terminated, truncated))
         totals.add(reward, bits)
     record = {
         "episode": spec.episode, "mode": spec.mode, "method": spec.method,
@@ -96,6 +85,23 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
     }  # fmt: skip
     log.write("/episode", record)
     return record
+
+
+def _step_record(env, spec: EpisodeSpec, t: int, action, reward, info, packet, reception,
+                 terminated: bool, truncated: bool) -> dict[str, Any]:
+    pose = info["pose"]
+    sent = packet is not None
+    return {
+        "episode": spec.episode, "t": t, "x": pose["x"], "y": pose["y"], "z": pose["z"],
+        "yaw": pose["yaw"], "action": env.scale_action(action), "reward": reward,
+        "distance": info["distance"], "bits": packet.bits if sent else 0,
+        "mask": packet.mask if sent else reception.received,
+        "codes": np.where(packet.mask, packet.codes, 0) if sent
+        else np.zeros(spec.n_tokens, np.int64),
+        "received": reception.received, "lost": reception.lost, "snr_db": reception.snr_db,
+        "per": reception.per, "los": reception.los, "budget": spec.budget,
+        "terminated": terminated, "truncated": truncated,
+    }  # fmt: skip
 
 
 class _Totals:
