@@ -37,7 +37,7 @@ eval:
   # Evaluate the trained controller with another selector than the one it was trained with
   # (e.g. eval.selector=random); the log is then eval-budget=<U>-selector=<name>.mcap.
   selector: null
-train:                     # `wmcdt train` (learned methods); the CPU preset, < 1 h on 2 cores
+train:                     # `wmcdt train` (learned methods); the CPU preset: about 1 h (stage 1 ~5 min, updates ~50 min)
   env_steps: 100000
   eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)
   eval_episodes: 10        # on env seeds eval.seed_base + i, at the run's budget
