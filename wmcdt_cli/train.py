@@ -30,6 +30,7 @@ from .methods.wmcdt import CHECKPOINT, WEIGHTS
 from .methods.wmcdt_learn import NonFiniteLoss, WmcdtLearner
 from .runlog import McapSink, RunLog
 from .runs import check_run_dir, check_writable, claim_run_dir
+from .world import UAVWorldEnv
 
 TRAINABLE = ("wmcdt",)
 
@@ -50,7 +51,8 @@ def train_env_seed(seed: int, episode: int) -> int:
 
 
 def train_preflight(cfg: DictConfig, run_dir: Path):
-    """Every check that can fail before anything is written; returns (world, agent, channel)."""
+    """Every check that can fail before anything is written; returns (world, agent, channel)
+    and the run's checkpoint state (None for a new run)."""
     if cfg.method.name not in TRAINABLE:
         raise UserError(f"method {cfg.method.name!r} is not trained by `wmcdt train`; "
                         f"trainable: {', '.join(TRAINABLE)}")
@@ -63,8 +65,8 @@ def train_preflight(cfg: DictConfig, run_dir: Path):
     components = build_components(cfg, run_dir)
     check_writable(run_dir)
     check_run_dir(run_dir, cfg, force=False)
-    _load_checkpoint(run_dir / CHECKPOINT) if (run_dir / CHECKPOINT).exists() else None
-    return components
+    path = run_dir / CHECKPOINT
+    return components, _load_checkpoint(path) if path.exists() else None
 
 
 def _load_checkpoint(path: Path) -> dict:
@@ -80,9 +82,10 @@ class Trainer:
 
     def __init__(self, cfg: DictConfig, run_dir: Path, progress=None, log=print):
         self.cfg, self.run_dir, self.progress, self.say = cfg, run_dir, progress, log
-        self.world, self.agent, channel = train_preflight(cfg, run_dir)
-        self.env = _env(self.world, channel)
-        self.eval_env = _env(self.world, make_channel(_plain(cfg.channel), self.world))
+        (self.world, self.agent, channel), self.saved = train_preflight(cfg, run_dir)
+        self.env = UAVWorldEnv(self.world, channel=channel)
+        self.eval_env = UAVWorldEnv(self.world,
+                                    channel=make_channel(_plain(cfg.channel), self.world))
         self.target = int(cfg.train.env_steps)
         self.env_steps = self.episodes = self.segment = 0
         self.recent = deque(maxlen=20)
@@ -204,10 +207,10 @@ class Trainer:
                       "env_steps": self.env_steps}, self.run_dir / WEIGHTS)
 
     def _resume(self) -> bool:
-        path = self.run_dir / CHECKPOINT
-        if not path.exists():
+        state, self.saved = self.saved, None  # read once, by the preflight; released here
+        if state is None:
             return False
-        state = _load_checkpoint(path)
+        path = self.run_dir / CHECKPOINT
         self.agent.model.load_state_dict(state["model"])
         self.learner.load_state_dict(state["learner"])
         torch.set_rng_state(state["torch_rng"])
@@ -252,12 +255,6 @@ def _atomic_save(obj, path: Path) -> None:
 
 def _plain(node):
     return OmegaConf.to_container(node, resolve=True)
-
-
-def _env(world, channel):
-    from .world import UAVWorldEnv
-
-    return UAVWorldEnv(world, channel=channel)
 
 
 def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResult:

@@ -39,6 +39,20 @@ class Packet:
     bits: int
 
 
+def fixed_token_lengths(context: MethodContext, selector) -> np.ndarray:
+    """ℓ_{t,n} at fixed-length coding (N,) for a method that sends tokens, after checking that
+    ``tokens.coding`` is known and the budget fits at least one token; raises ValueError."""
+    from ..semantics import encoder_params_from_dict
+
+    enc = encoder_params_from_dict(context.encoder)
+    if context.coding not in ("fixed", "entropy"):
+        raise ValueError(f"tokens.coding must be fixed or entropy, got {context.coding!r}")
+    if context.budget < enc.code_bits and not selector.ignores_budget:
+        raise ValueError(f"budget={context.budget} bits/slot fits no token of "
+                         f"{enc.code_bits} bits; give at least {enc.code_bits}")
+    return np.full(enc.num_tokens, enc.code_bits, np.int64)
+
+
 class Agent(Protocol):
     """What the episode loop needs from a method, split at the uplink.
 

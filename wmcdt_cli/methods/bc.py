@@ -29,12 +29,11 @@ from ..semantics import (
     SemanticEncoder,
     collect_exploration_data,
     confidence,
-    encoder_params_from_dict,
     nearest_codes,
     saliency,
 )
 from ..world import UAVWorldEnv
-from .base import MethodContext, Packet
+from .base import MethodContext, Packet, fixed_token_lengths
 from .oracle import OracleAgent
 
 
@@ -116,14 +115,8 @@ class BcAgent:
         if self.selector.learned:
             raise ValueError(f"selector {self.selector.kind} is a learned gate; use it with "
                              "method=wmcdt, or pick a non-learned selector for method=bc")
-        encoder_params = encoder_params_from_dict(context.encoder)
         self.budget = context.budget
-        self.fixed = np.full(encoder_params.num_tokens, encoder_params.code_bits, np.int64)
-        if context.coding not in ("fixed", "entropy"):
-            raise ValueError(f"tokens.coding must be fixed or entropy, got {context.coding!r}")
-        if self.budget < self.fixed[0] and not self.selector.ignores_budget:
-            raise ValueError(f"budget={self.budget} bits/slot fits no token of "
-                             f"{self.fixed[0]} bits; give at least {self.fixed[0]}")
+        self.fixed = fixed_token_lengths(context, self.selector)
         self.encoder = self.net = self.code_lengths = None
 
     def prepare(self, log=lambda _: None) -> None:

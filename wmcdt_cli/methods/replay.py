@@ -71,8 +71,7 @@ class EpisodeReplay:
         return out
 
     def state_dict(self) -> dict:
-        return {"data": {k: v[: self.size].copy() if self.size < self.capacity else v.copy()
-                         for k, v in self.data.items()},
+        return {"data": {k: v[: self.size].copy() for k, v in self.data.items()},
                 "size": self.size, "head": self.head, "open": list(self.open)}
 
     def load_state_dict(self, state: dict) -> None:

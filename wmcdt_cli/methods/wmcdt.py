@@ -20,7 +20,7 @@ from ..control import ControlParams, ImaginationAC
 from ..selection import Gate, max_tokens, packet_bits, selector_from_dict
 from ..semantics import SemanticEncoder, encoder_params_from_dict
 from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
-from .base import MethodContext, Packet
+from .base import MethodContext, Packet, fixed_token_lengths
 
 CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
 
@@ -115,13 +115,7 @@ class WmcdtAgent:
         self.world, self.context = world, context
         self.selector = selector_from_dict(context.selector)
         self.selector_name = self.selector.kind
-        enc = encoder_params_from_dict(context.encoder)
-        self.fixed = np.full(enc.num_tokens, enc.code_bits, np.int64)
-        if context.coding not in ("fixed", "entropy"):
-            raise ValueError(f"tokens.coding must be fixed or entropy, got {context.coding!r}")
-        if context.budget < enc.code_bits and not self.selector.ignores_budget:
-            raise ValueError(f"budget={context.budget} bits/slot fits no token of "
-                             f"{enc.code_bits} bits; give at least {enc.code_bits}")
+        self.fixed = fixed_token_lengths(context, self.selector)
         self.model: WmcdtModel | None = None
         self.code_lengths = None
         self.explore = False
@@ -138,7 +132,6 @@ class WmcdtAgent:
         torch.manual_seed(c.seed)
         self.model = WmcdtModel(artifact.model, self.twin_params, self.params)
         self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
-        self.encoder_artifact = artifact.directory.name
         return self.model
 
     def weights_path(self) -> Path:

@@ -129,7 +129,7 @@ class WmcdtLearner:
         return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
                 "prev_action": prev, "reward_in": torch.from_numpy(raw["reward_in"]),
                 "cont": torch.from_numpy(raw["cont"]), "first": torch.from_numpy(raw["first"]),
-                "codes": codes.unflatten(0, (b, length)), "raw": raw}
+                "raw": raw}
 
     # ---- one update ---------------------------------------------------------------------------
     def update(self) -> dict[str, float]:
