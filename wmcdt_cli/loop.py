@@ -31,7 +31,8 @@ class EpisodeSpec:
 
 
 class Slot(NamedTuple):
-    """One slot as training sees it: o_t, the packet and what arrived, a_t, r_t, o_{t+1}."""
+    """One slot as training sees it: o_t, the packet and what arrived, a_t, r_t, o_{t+1}, and
+    the ``extra`` dict that the agent's ``act`` returned (e.g. a policy's unclipped sample)."""
 
     obs: dict
     packet: Any
@@ -41,6 +42,7 @@ class Slot(NamedTuple):
     terminated: bool
     truncated: bool
     next_obs: dict
+    extra: dict = {}
 
 
 def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
@@ -63,14 +65,15 @@ def run_episode(env, agent, log, spec: EpisodeSpec, env_steps: int,
             reception = env.transmit(packet.mask, packet.codes, packet.bits)
         else:
             reception = Reception.silent(spec.n_tokens, **info["link"])
-        state, action, _ = agent.act(state, obs, info, reception if packet is not None else None)
+        state, action, extra = agent.act(state, obs, info,
+                                         reception if packet is not None else None)
         bits = packet.bits if packet is not None else 0
         previous = obs
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
         if on_slot is not None:
             on_slot(Slot(previous, packet, reception if packet is not None else None, action,
-                         float(reward), bool(terminated), bool(truncated), obs))
+                         float(reward), bool(terminated), bool(truncated), obs, extra))
         log.write("/step", _step_record(env, spec, totals.length, action, reward, info, packet,
                                         reception, terminated, truncated))
         totals.add(reward, bits)

@@ -26,13 +26,11 @@ from .channel import make_channel
 from .errors import UserError
 from .evaluate import agent_seed, build_components, package_versions
 from .loop import EpisodeSpec, run_episode
-from .methods.wmcdt import CHECKPOINT, WEIGHTS
-from .methods.wmcdt_learn import NonFiniteLoss, WmcdtLearner
+from .methods import TRAINABLE
+from .methods.learned import CHECKPOINT, WEIGHTS, NonFiniteLoss
 from .runlog import McapSink, RunLog
 from .runs import check_run_dir, check_writable, claim_run_dir
 from .world import UAVWorldEnv
-
-TRAINABLE = ("wmcdt",)
 
 
 @dataclass
@@ -94,7 +92,8 @@ class Trainer:
 
     def run(self) -> TrainResult:
         self.agent.build_model(self.say)
-        self.learner = WmcdtLearner(self.agent, float(self.cfg.gamma), int(self.cfg.seed))
+        self.learner = self.agent.make_learner(float(self.cfg.gamma), int(self.cfg.seed),
+                                               self.target)
         resumed = self._resume()
         if self.env_steps >= self.target:
             return TrainResult(self.run_dir, self.env_steps, self.episodes, resumed, True)
@@ -139,7 +138,7 @@ class Trainer:
                            n_tokens=int(cfg.tokens.n))
 
     def _train_episode(self, log: RunLog) -> None:
-        self.agent.explore = self.agent.params.explore_noise
+        self.agent.explore = getattr(self.agent.params, "explore_noise", True)
         spec = self._spec(self.episodes, train_env_seed(int(self.cfg.seed), self.episodes),
                           "train")
         record = run_episode(self.env, self.agent, log, spec, self.env_steps, self._on_slot(log))
@@ -150,18 +149,14 @@ class Trainer:
             self.progress.update(self.env_steps, self.status())
 
     def _on_slot(self, log: RunLog):
-        learner, every = self.learner, self.agent.params.train_every
+        learner = self.learner
 
         def on_slot(slot) -> None:
             learner.record(slot)
             self.env_steps += 1
             self.agent.model.env_steps.fill_(self.env_steps)
-            if learner.ready and self.env_steps % every == 0:
-                for _ in range(self.agent.params.updates_per_stage):
-                    metrics = learner.update()
-                learner.update_price()
-                replayed = learner.updates * learner.p.batch_size * learner.length
-                metrics["train/ratio"] = replayed / self.env_steps
+            metrics = learner.after_step(self.env_steps)
+            if metrics:
                 log.write("/train", {"env_steps": self.env_steps, "updates": learner.updates,
                                      **metrics})
                 self.last_metrics = metrics

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -46,3 +47,27 @@ def dinkelbach_price(discounted_returns, discounted_bits, eps: float = 1e-6) -> 
     if returns.numel() == 0:
         raise ValueError("dinkelbach_price needs at least one episode")
     return max(0.0, float(returns.mean() / (bits.mean() + eps)))
+
+
+def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray,
+        terminated: np.ndarray, ends: np.ndarray, gamma: float, lam: float) -> np.ndarray:
+    """Generalised advantage estimates over one rollout (Schulman et al. 2016, eq. 16).
+
+        δ_t = r_t + γ (1 − d_t) V(s_{t+1}) − V(s_t)
+        Â_t = δ_t + γ λ (1 − e_t) Â_{t+1},        Â after the rollout's last slot = 0
+
+    ``rewards``, ``values`` V(s_t), ``next_values`` V(s_{t+1}), ``terminated`` d_t (the world
+    ended: no bootstrap) and ``ends`` e_t (the episode ended at t, terminated or truncated: the
+    recursion restarts) are (T,) arrays in rollout order. A truncated slot (e_t = 1, d_t = 0)
+    still bootstraps from V(s_{t+1}), so a time limit is not mistaken for a terminal state.
+    Returns Â (T,); the critic's target is Â + V. λ = 1 gives the bootstrapped Monte-Carlo
+    advantage, λ = 0 the one-step TD error.
+    """
+    rewards, values = np.asarray(rewards, np.float64), np.asarray(values, np.float64)
+    delta = rewards + gamma * (1.0 - np.asarray(terminated, np.float64)) * next_values - values
+    carry = 1.0 - np.asarray(ends, np.float64)
+    out, running = np.zeros_like(delta), 0.0
+    for t in reversed(range(len(delta))):
+        running = delta[t] + gamma * lam * carry[t] * running
+        out[t] = running
+    return out

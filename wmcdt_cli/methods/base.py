@@ -32,11 +32,13 @@ class MethodContext:
 @dataclass(frozen=True)
 class Packet:
     """One slot's semantic packet: the 0/1 ``mask`` of token positions sent, the 8-bit
-    ``codes`` of all N candidates (only the masked ones travel) and its length in ``bits``."""
+    ``codes`` of all N candidates (only the masked ones travel) and its length in ``bits``.
+    ``sampled`` is a stochastic gate's choice b_t before the budget truncated it (training)."""
 
     mask: np.ndarray
     codes: np.ndarray
     bits: int
+    sampled: np.ndarray | None = None
 
 
 def fixed_token_lengths(context: MethodContext, selector) -> np.ndarray:

@@ -8,8 +8,7 @@ learner (``wmcdt_learn``) trains encoder, twin, actor-critic, gate and price fro
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,12 +16,11 @@ import torch
 from torch import nn
 
 from ..control import ControlParams, ImaginationAC
-from ..selection import Gate, max_tokens, packet_bits, selector_from_dict
-from ..semantics import SemanticEncoder, encoder_params_from_dict
+from ..selection import Gate, max_tokens
+from ..semantics import SemanticEncoder
 from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
-from .base import MethodContext, Packet, fixed_token_lengths
-
-CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
+from .base import MethodContext
+from .learned import LearnedTokenAgent, params_from_dict
 
 
 @dataclass(frozen=True)
@@ -76,11 +74,7 @@ class WmcdtParams:
 
 
 def wmcdt_params_from_dict(values: dict) -> WmcdtParams:
-    names = {f.name for f in fields(WmcdtParams)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise ValueError(f"method wmcdt has no parameter(s) {unknown}")
-    return WmcdtParams(**values)
+    return params_from_dict(WmcdtParams, "wmcdt", values)
 
 
 class WmcdtModel(nn.Module):
@@ -97,106 +91,39 @@ class WmcdtModel(nn.Module):
         self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
 
 
-class WmcdtAgent:
+class WmcdtAgent(LearnedTokenAgent):
     """The Agent protocol over a ``WmcdtModel``; see the module docstring.
 
     Evaluation (``wmcdt eval``) loads ``model.pt`` from the run directory; training builds the
     model from the stage-1 encoder (``build_model``) and shares it with the learner.
     """
 
-    name = "wmcdt"
-    transmits = True
+    name, label, params_type, selectors = "wmcdt", "WM-CDT", WmcdtParams, "counterfactual"
 
     def __init__(self, world, context: MethodContext | None = None, **params):
-        if context is None:
-            raise ValueError("method wmcdt needs the run context (encoder, selector, budget)")
-        self.params = wmcdt_params_from_dict(params)
-        self.twin_params = twin_params_from_dict(context.twin or {})
-        self.world, self.context = world, context
-        self.selector = selector_from_dict(context.selector)
-        self.selector_name = self.selector.kind
-        self.fixed = fixed_token_lengths(context, self.selector)
-        self.model: WmcdtModel | None = None
-        self.code_lengths = None
-        self.explore = False
-        self.generator = torch.Generator().manual_seed(context.seed)
+        self.twin_params = twin_params_from_dict((context.twin if context else None) or {})
+        super().__init__(world, context, **params)
 
-    # ---- building and loading -----------------------------------------------------------------
-    def build_model(self, log=lambda _: None):
-        """A fresh model on the stage-1 encoder artifact (built or found); returns it."""
-        from ..pretrain import pretrained_encoder
+    def new_model(self, encoder: SemanticEncoder) -> WmcdtModel:
+        return WmcdtModel(encoder, self.twin_params, self.params)
 
-        c = self.context
-        artifact = pretrained_encoder(c.world, c.encoder, c.pretrain, c.seed, c.gamma,
-                                      c.runs_root, log)
-        torch.manual_seed(c.seed)
-        self.model = WmcdtModel(artifact.model, self.twin_params, self.params)
-        self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
-        return self.model
+    def make_learner(self, gamma: float, seed: int, total_steps: int):
+        from .wmcdt_learn import WmcdtLearner
 
-    def weights_path(self) -> Path:
-        return Path(self.context.run_dir) / WEIGHTS
-
-    def check_trained(self) -> None:
-        """Raise ValueError unless the run directory holds trained weights (for eval)."""
-        if not self.weights_path().is_file():
-            raise ValueError(f"no trained WM-CDT in {self.context.run_dir} (no {WEIGHTS}); "
-                             f"run `wmcdt train` with the same overrides first")
-
-    def prepare(self, log=lambda _: None) -> None:
-        """Load the latest trained weights of this run for evaluation."""
-        self.check_trained()
-        saved = torch.load(self.weights_path(), weights_only=False)
-        self.model = WmcdtModel(SemanticEncoder(encoder_params_from_dict(self.context.encoder)),
-                                self.twin_params, self.params)
-        self.model.load_state_dict(saved["model"])
-        self.code_lengths = saved.get("code_lengths")
-        self.model.eval()
-
-    @property
-    def trained_steps(self) -> int:
-        return 0 if self.model is None else int(self.model.env_steps)
+        return WmcdtLearner(self, gamma, seed)
 
     # ---- the protocol -------------------------------------------------------------------------
     def reset(self, info: dict[str, Any], seed: int) -> dict:
         return {"rng": np.random.default_rng([seed, 0x3C]), "twin": self.model.twin.initial(1),
                 "action": torch.zeros(1, self.model.twin.action_dim)}
 
-    def lengths(self, codes: np.ndarray) -> np.ndarray:
-        return self.fixed if self.code_lengths is None else self.code_lengths[codes]
-
-    @torch.no_grad()
-    def packet(self, state: dict, obs: dict):
-        image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
-        proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
-        codes, scores = self._scores(image, proprio)
-        lengths = self.lengths(codes)
-        mask = self.selector.select(lengths, self.context.budget, state["rng"], scores)
-        return state, Packet(mask, codes, packet_bits(mask, lengths))
-
-    def _scores(self, image, proprio) -> tuple[np.ndarray, np.ndarray | None]:
-        from .bc import token_scores
-
-        encoder = self.model.encoder
-        if not self.selector.learned:
-            codes, scores = token_scores(encoder, image, proprio, self.selector.needs, 1.0)
-            return codes[0], None if scores is None else scores[0]
-        with torch.inference_mode():  # no saliency here, so autograd can be off entirely
-            codes, _ = encoder.agent_tokens(image, proprio)
-            full = encoder.tokens(encoder.codebook[codes])
-            return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
-
     @torch.inference_mode()
     def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
-        n = self.fixed.shape[0]
-        received = np.zeros(n, np.int8) if reception is None else reception.received
-        codes = np.zeros(n, np.int64) if reception is None else reception.codes
-        mask = torch.from_numpy(received)[None]
-        tokens = self.model.encoder.server_tokens(torch.from_numpy(codes)[None], mask.bool())
+        tokens, mask = self.server_tokens(reception)
         twin = self.model.twin
         noise = torch.randn(1, twin.stoch, generator=self.generator) if self.explore \
             else torch.zeros(1, twin.stoch)  # evaluation: the posterior mean
-        embed = twin.embed(tokens, mask.float())
+        embed = twin.embed(tokens, mask)
         belief, _, _ = twin.filter_embedded(state["twin"], state["action"], embed, noise,
                                             with_prior=False)
         feat = belief.features()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections import deque
 from contextlib import contextmanager
 
 import numpy as np
@@ -11,16 +10,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..control import dinkelbach_price
 from ..selection import fit_budget, gate_priority, reverse_prune, twin_returns
 from ..semantics import encoder_loss, nearest_codes
 from ..twin import TwinState, observe, open_loop_errors, training_masks, twin_loss
+from .learned import NonFiniteLoss, PriceTracker
 from .replay import EpisodeReplay
 from .wmcdt import WmcdtAgent, selector_bits
-
-
-class NonFiniteLoss(RuntimeError):
-    """A loss became NaN or inf; the caller stops and keeps the last good checkpoint."""
 
 
 @contextmanager
@@ -68,11 +63,10 @@ class WmcdtLearner:
             "encoder": torch.optim.Adam(m.encoder.parameters(), lr=p.encoder_lr),
         }
         self.bits_of = selector_bits(agent)
-        self.recent = deque(maxlen=p.price_window)
+        self.price = PriceTracker(m.alpha, agent.fixed, gamma, p.price_mode, p.price_value,
+                                  p.price_window)
         self.updates, self.previous_reward = 0, None
         self.length = agent.twin_params.sequence_length or p.sequence_length
-        if p.price_mode == "fixed":
-            m.alpha.fill_(p.price_value)
 
     # ---- data ---------------------------------------------------------------------------------
     def record(self, slot) -> None:
@@ -91,23 +85,21 @@ class WmcdtLearner:
             self.previous_reward = None
 
     def end_episode(self, record: dict) -> None:
-        """Remember the real episode for the price (its discounted return and bits, and the
-        discounted bits of sending one token in each of its slots)."""
-        one_token = int(self.agent.fixed.min()) * sum(
-            self.gamma ** t for t in range(record["length"]))
-        self.recent.append((record["discounted_return"], record["discounted_bits"], one_token))
+        self.price.add_episode(record)
 
     def update_price(self) -> None:
-        """α ← max(0, R̂ / (Ĉ + ε)) over the latest real episodes (Theorem 1), adaptive mode.
+        self.price.update()
 
-        ε is the discounted cost of one token per slot, not a vanishing constant: with
-        Ĉ → 0 (a gate that has learned to send nothing) the plain ratio explodes, every token's
-        Γ̂ turns negative and the selector can never recover; with this ε, α stays at most the
-        return per bit of the cheapest non-empty transmission.
-        """
-        if self.p.price_mode == "adaptive" and self.recent:
-            returns, bits, one_token = zip(*self.recent, strict=True)
-            self.model.alpha.fill_(dinkelbach_price(returns, bits, float(np.mean(one_token))))
+    def after_step(self, env_steps: int) -> dict[str, float] | None:
+        """Every ``train_every`` env steps once the replay is filled: an update stage, then the
+        price; returns the last update's metrics with the achieved replay ratio."""
+        if not self.ready or env_steps % self.p.train_every:
+            return None
+        for _ in range(self.p.updates_per_stage):
+            metrics = self.update()
+        self.update_price()
+        metrics["train/ratio"] = self.updates * self.p.batch_size * self.length / env_steps
+        return metrics
 
     @property
     def ready(self) -> bool:
@@ -276,7 +268,7 @@ class WmcdtLearner:
                 "replay": self.replay.state_dict(), "rng": self.rng.bit_generator.state,
                 "generator": self.generator.get_state(),
                 "agent_generator": self.agent.generator.get_state(),
-                "recent": list(self.recent), "updates": self.updates,
+                "recent": self.price.state_dict(), "updates": self.updates,
                 "previous_reward": self.previous_reward}
 
     def load_state_dict(self, state: dict) -> None:
@@ -286,5 +278,5 @@ class WmcdtLearner:
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
         self.agent.generator.set_state(state["agent_generator"])
-        self.recent.extend(state["recent"])
+        self.price.load_state_dict(state["recent"])
         self.updates, self.previous_reward = state["updates"], state["previous_reward"]

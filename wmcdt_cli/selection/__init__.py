@@ -2,7 +2,9 @@
 
 from .budget import fit_budget, max_tokens, packet_bits
 from .civ import LEARNED, Gate, gate_priority, reverse_prune, twin_returns
+from .policy_gate import bernoulli_entropy, bernoulli_log_prob, sample_selection
 from .selectors import Selector, selector_from_dict
 
-__all__ = ["LEARNED", "Gate", "Selector", "fit_budget", "gate_priority", "max_tokens",
-           "packet_bits", "reverse_prune", "selector_from_dict", "twin_returns"]
+__all__ = ["LEARNED", "Gate", "Selector", "bernoulli_entropy", "bernoulli_log_prob", "fit_budget",
+           "gate_priority", "max_tokens", "packet_bits", "reverse_prune", "sample_selection",
+           "selector_from_dict", "twin_returns"]

@@ -1,7 +1,8 @@
 """Token selectors: each ranks the candidate tokens; ``fit_budget`` decides.
 
-The learned kinds (``civ`` and its ablations, ``selection.civ.LEARNED``) rank by the gate's
-probabilities p_{t,n}, which the method that trains the gate supplies as ``scores``.
+The learned kinds (``civ`` and its ablations, ``selection.civ.LEARNED``, and the baselines'
+``policy``) rank by the gate's probabilities p_{t,n}, which the method that trains the gate
+supplies as ``scores``.
 
 ``all`` is the exception: it sends every token whatever the budget, for diagnostics only, and
 says so (``ignores_budget``) so that reports can label its rows.
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import policy_gate
 from .budget import fit_budget
 from .civ import LEARNED, gate_priority
 
@@ -27,7 +29,8 @@ def _centre_out(rows: int, cols: int) -> tuple[int, ...]:
 @dataclass(frozen=True)
 class Selector:
     """``kind``: random | fixed_topk | saliency_topk | confidence_topk | all, or a learned
-    kind: civ | no_civ | myopic_voi | no_per_bit | no_reverse_pruning.
+    kind: civ | no_civ | myopic_voi | no_per_bit | no_reverse_pruning (WM-CDT) or policy (the
+    baselines' policy-gradient gate).
 
     ``positions`` (fixed_topk): token positions in priority order; empty = centre-out order of
     the 4 × 8 patch grid. ``needs``: the score this selector ranks by, if any.
@@ -38,7 +41,8 @@ class Selector:
     grid_rows: int = 4
     grid_cols: int = 8
 
-    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "all", *LEARNED)
+    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "all", *LEARNED,
+             policy_gate.KIND)
 
     def __post_init__(self):
         if self.kind not in self.KINDS:
@@ -56,6 +60,11 @@ class Selector:
 
     @property
     def learned(self) -> bool:
+        return self.kind in LEARNED or self.kind == policy_gate.KIND
+
+    @property
+    def counterfactual(self) -> bool:
+        """A gate whose targets come from the twin (WM-CDT's kinds)."""
         return self.kind in LEARNED
 
     @property

@@ -1,0 +1,192 @@
+"""What every method trained by `wmcdt train` shares: its parameter slice, the stage-1 encoder,
+the budget's token lengths, its files (``checkpoint.pt``, ``model.pt``) and the agent side of
+the token pipeline (encode, score, select)."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..control import dinkelbach_price
+from ..selection import packet_bits, sample_selection, selector_from_dict
+from ..semantics import SemanticEncoder, encoder_params_from_dict
+from .base import MethodContext, Packet, fixed_token_lengths
+
+CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
+
+
+class NonFiniteLoss(RuntimeError):
+    """A loss became NaN or inf; the trainer stops and keeps the last good checkpoint."""
+
+
+class PriceTracker:
+    """The Dinkelbach price α of a run (paper Theorem 1), kept in the model's ``alpha`` buffer.
+
+    ``mode="adaptive"``: α ← max(0, R̂ / (Ĉ + ε)) over the latest ``window`` real episodes;
+    ``mode="fixed"``: α = ``value`` throughout. ε is the discounted cost of one token per slot,
+    not a vanishing constant: with Ĉ → 0 (a gate that has learned to send nothing) the plain
+    ratio explodes, every token then costs more than it can return and the selector never
+    recovers; with this ε, α stays at most the return per bit of the cheapest non-empty
+    transmission.
+    """
+
+    def __init__(self, alpha: torch.Tensor, lengths: np.ndarray, gamma: float, mode: str,
+                 value: float, window: int):
+        if mode not in ("adaptive", "fixed"):
+            raise ValueError(f"price_mode must be adaptive or fixed, got {mode!r}")
+        self.alpha, self.token_bits, self.gamma, self.mode = alpha, int(lengths.min()), gamma, mode
+        self.recent: deque = deque(maxlen=window)
+        if mode == "fixed":
+            alpha.fill_(value)
+
+    def add_episode(self, record: dict) -> None:
+        """Remember a real episode: its discounted return and bits, and the discounted bits of
+        sending one token in each of its slots."""
+        one_token = self.token_bits * sum(self.gamma ** t for t in range(record["length"]))
+        self.recent.append((record["discounted_return"], record["discounted_bits"], one_token))
+
+    def update(self) -> float:
+        if self.mode == "adaptive" and self.recent:
+            returns, bits, one_token = zip(*self.recent, strict=True)
+            self.alpha.fill_(dinkelbach_price(returns, bits, float(np.mean(one_token))))
+        return float(self.alpha)
+
+    def state_dict(self) -> list:
+        return list(self.recent)
+
+    def load_state_dict(self, state: list) -> None:
+        self.recent.clear()
+        self.recent.extend(tuple(x) for x in state)
+
+
+def params_from_dict(kind: type, method: str, values: dict):
+    """``kind(**values)``, naming the unknown keys of method ``method`` in the error."""
+    unknown = sorted(set(values) - {f.name for f in fields(kind)})
+    if unknown:
+        raise ValueError(f"method {method} has no parameter(s) {unknown}")
+    return kind(**values)
+
+
+class LearnedTokenAgent:
+    """Base of the trained methods. Subclasses set ``name``, ``params_type``, ``label`` and
+    ``selectors`` (``"counterfactual"``: WM-CDT's twin-trained gates; ``"policy"``: the
+    policy-gradient gate) and define ``new_model(encoder)`` and ``make_learner(...)``.
+
+    Every model has an ``encoder``, a ``gate`` and the buffers ``alpha`` (the price) and
+    ``env_steps`` (what it was trained for). ``explore`` is set by the trainer: True while
+    playing training episodes (sampled actions and selections), False for evaluation.
+    """
+
+    name: str
+    label: str
+    params_type: type
+    selectors: str
+    transmits = True
+
+    def __init__(self, world, context: MethodContext | None = None, **params):
+        if context is None:
+            raise ValueError(f"method {self.name} needs the run context (encoder, selector, "
+                             "budget)")
+        self.params = params_from_dict(self.params_type, self.name, params)
+        self.world, self.context = world, context
+        self.selector = selector_from_dict(context.selector)
+        self.selector_name = self.selector.kind
+        self._check_selector()
+        self.fixed = fixed_token_lengths(context, self.selector)
+        self.model: nn.Module | None = None
+        self.code_lengths = None
+        self.explore = False
+        self.generator = torch.Generator().manual_seed(context.seed)
+
+    def _check_selector(self) -> None:
+        s = self.selector
+        if s.learned and (s.counterfactual != (self.selectors == "counterfactual")):
+            fix = "civ or one of its variants" if self.selectors == "counterfactual" \
+                else "policy"
+            raise ValueError(f"selector {s.kind} is not a gate that method {self.name} can "
+                             f"train; use selector={fix}, or a non-learned selector")
+
+    # ---- building and loading -----------------------------------------------------------------
+    def new_model(self, encoder: SemanticEncoder) -> nn.Module:
+        raise NotImplementedError
+
+    def build_model(self, log=lambda _: None) -> nn.Module:
+        """A fresh model on the stage-1 encoder artifact (built or found); returns it."""
+        from ..pretrain import pretrained_encoder
+
+        c = self.context
+        artifact = pretrained_encoder(c.world, c.encoder, c.pretrain, c.seed, c.gamma,
+                                      c.runs_root, log)
+        torch.manual_seed(c.seed)
+        self.model = self.new_model(artifact.model)
+        self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
+        return self.model
+
+    def weights_path(self) -> Path:
+        return Path(self.context.run_dir) / WEIGHTS
+
+    def check_trained(self) -> None:
+        """Raise ValueError unless the run directory holds trained weights (for eval)."""
+        if not self.weights_path().is_file():
+            raise ValueError(f"no trained {self.label} in {self.context.run_dir} (no {WEIGHTS}); "
+                             f"run `wmcdt train` with the same overrides first")
+
+    def prepare(self, log=lambda _: None) -> None:
+        """Load the latest trained weights of this run for evaluation."""
+        self.check_trained()
+        saved = torch.load(self.weights_path(), weights_only=False)
+        self.model = self.new_model(SemanticEncoder(encoder_params_from_dict(
+            self.context.encoder)))
+        self.model.load_state_dict(saved["model"])
+        self.code_lengths = saved.get("code_lengths")
+        self.model.eval()
+
+    @property
+    def trained_steps(self) -> int:
+        return 0 if self.model is None else int(self.model.env_steps)
+
+    # ---- the agent side -----------------------------------------------------------------------
+    def lengths(self, codes: np.ndarray) -> np.ndarray:
+        return self.fixed if self.code_lengths is None else self.code_lengths[codes]
+
+    @torch.no_grad()
+    def packet(self, state: dict, obs: dict):
+        """Encode o_t, score the tokens, select within the budget. A policy gate samples its
+        choice while training (``explore``) and sends TopM ∩ {p > ½} otherwise."""
+        image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
+        proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
+        codes, scores = self._scores(image, proprio)
+        lengths = self.lengths(codes)
+        budget = self.context.budget
+        if self.explore and self.selector.learned and not self.selector.counterfactual:
+            sampled, mask = sample_selection(scores, lengths, budget, state["rng"])
+            return state, Packet(mask, codes, packet_bits(mask, lengths), sampled)
+        mask = self.selector.select(lengths, budget, state["rng"], scores)
+        return state, Packet(mask, codes, packet_bits(mask, lengths))
+
+    def _scores(self, image, proprio) -> tuple[np.ndarray, np.ndarray | None]:
+        from .bc import token_scores
+
+        encoder = self.model.encoder
+        if not self.selector.learned:
+            codes, scores = token_scores(encoder, image, proprio, self.selector.needs, 1.0)
+            return codes[0], None if scores is None else scores[0]
+        with torch.inference_mode():  # no saliency here, so autograd can be off entirely
+            codes, _ = encoder.agent_tokens(image, proprio)
+            full = encoder.tokens(encoder.codebook[codes])
+            return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
+
+    def server_tokens(self, reception) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the server holds after the uplink: (1, N, D) token vectors (zeros where nothing
+        arrived) and the (1, N) 0/1 mask of received positions."""
+        n = self.fixed.shape[0]
+        received = np.zeros(n, np.int8) if reception is None else reception.received
+        codes = np.zeros(n, np.int64) if reception is None else reception.codes
+        mask = torch.from_numpy(np.asarray(received, np.int8))[None]
+        tokens = self.model.encoder.server_tokens(torch.from_numpy(codes)[None], mask.bool())
+        return tokens, mask.float()
