@@ -2,16 +2,18 @@
 
 from .base import Agent, MethodContext, Packet, RandomAgent
 from .bc import BcAgent
+from .mbpo import MbpoAgent
 from .onpolicy import AcAgent, AcRrlAgent, PpoAgent
 from .oracle import OracleAgent
 from .wmcdt import WmcdtAgent
 
 METHODS = {"oracle": OracleAgent, "random": RandomAgent, "bc": BcAgent, "wmcdt": WmcdtAgent,
-           "ac_rrl": AcRrlAgent, "ac": AcAgent, "ppo": PpoAgent}
-TRAINABLE = ("wmcdt", "ac_rrl", "ac", "ppo")  # the methods `wmcdt train` trains
+           "ac_rrl": AcRrlAgent, "mbpo": MbpoAgent, "ac": AcAgent, "ppo": PpoAgent}
+TRAINABLE = ("wmcdt", "ac_rrl", "mbpo", "ac", "ppo")  # the methods `wmcdt train` trains
 
-__all__ = ["METHODS", "TRAINABLE", "AcAgent", "AcRrlAgent", "Agent", "BcAgent", "MethodContext",
-           "OracleAgent", "Packet", "PpoAgent", "RandomAgent", "WmcdtAgent", "make_agent"]
+__all__ = ["METHODS", "TRAINABLE", "AcAgent", "AcRrlAgent", "Agent", "BcAgent", "MbpoAgent",
+           "MethodContext", "OracleAgent", "Packet", "PpoAgent", "RandomAgent", "WmcdtAgent",
+           "make_agent"]
 
 
 def make_agent(config: dict, world, context: MethodContext | None = None):

@@ -1,0 +1,192 @@
+"""``method=mbpo``: model-based policy optimisation (Janner et al. 2019) on the token pipeline.
+
+The server's state is a fixed pooled embedding of the received tokens, without any belief:
+
+    z_t = [mean_n y_{t,n}, max_n y_{t,n}, |B_t| / N]          over the received tokens y_{t,n}
+
+A probabilistic ensemble p_k(z_{t+1} − z_t, r_t, ℓ_{t+1} | z_t, a_t) of ``ensemble_size``
+Gaussian MLPs (the ``elites`` of lowest held-out error are used) and a termination classifier
+are fitted to real transitions; short branched rollouts from real z_t under the current actor
+fill a model buffer; SAC learns π(a|z) and Q(z, a) on batches that mix ``real_ratio`` real
+with model transitions, on the shaped reward r_t − α ℓ_{t+1}. The gate, not part of SAC's
+action, is trained with the critic's soft value: for real z_t's tokens it samples K choices
+b^k, scores each by V(z(b^k)) − α ℓ(b^k) and ascends the score-function gradient with a
+leave-one-out baseline (docs/methods.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ..control.sac import SquashedGaussianActor, TwinQ
+from ..selection import Gate
+from ..semantics import SemanticEncoder
+from .learned import LearnedTokenAgent
+
+
+@dataclass(frozen=True)
+class MbpoParams:
+    """MBPO's settings; the CPU preset scales MBPO's official ones down (docs/methods.md)."""
+
+    ensemble_size: int = 7
+    elites: int = 5
+    model_hidden: int = 200
+    model_layers: int = 4
+    model_lr: float = 1e-3
+    model_train_every: int = 250  # env steps between model fits (MBPO: 250)
+    model_updates: int = 100  # gradient steps per fit (MBPO: until the held-out loss stalls)
+    model_batch: int = 256
+    holdout_fraction: float = 0.1
+    rollout_batch: int = 500  # real start states per branch (MBPO: 1e5)
+    rollout_schedule: tuple[int, int, int, int] = (20_000, 60_000, 1, 5)  # steps a→b: length
+    model_capacity: int = 20_000
+    real_ratio: float = 0.05
+    updates_per_step: int = 1  # SAC updates per env step (MBPO: 20–40)
+    batch_size: int = 256
+    replay_capacity: int = 50_000
+    prefill_steps: int = 1_000  # uniform random actions before the first update
+    hidden_dim: int = 256
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    tau: float = 0.005
+    initial_temperature: float = 0.1
+    gate_lr: float = 3e-4
+    gate_every: int = 4  # SAC updates between gate steps
+    gate_batch: int = 64
+    gate_samples: int = 4  # K choices per state (leave-one-out baseline)
+    gate_hidden: int = 64
+    grad_clip: float = 100.0
+    price_mode: str = "adaptive"
+    price_value: float = 0.0
+    price_window: int = 10
+
+    def __post_init__(self):
+        object.__setattr__(self, "rollout_schedule", tuple(int(x) for x in self.rollout_schedule))
+        if len(self.rollout_schedule) != 4:
+            raise ValueError("rollout_schedule is [from_step, to_step, from_length, to_length]")
+        if not 1 <= self.elites <= self.ensemble_size:
+            raise ValueError("mbpo needs 1 <= elites <= ensemble_size")
+        if not 0.0 <= self.real_ratio <= 1.0:
+            raise ValueError("mbpo needs real_ratio in [0, 1]")
+        if self.gate_samples < 2:
+            raise ValueError("mbpo needs gate_samples >= 2 (the leave-one-out baseline)")
+        a, b, lo, hi = self.rollout_schedule
+        if not (a <= b and lo >= 1 and hi >= 1):
+            raise ValueError("rollout_schedule is [from_step, to_step, from_length, to_length] "
+                             "with lengths >= 1")
+        if min(self.model_train_every, self.model_updates, self.batch_size, self.rollout_batch,
+               self.model_capacity, self.gate_every, self.gate_batch) < 1:
+            raise ValueError("mbpo's counts and batch sizes must be >= 1")
+
+    def rollout_length(self, env_steps: int) -> int:
+        """MBPO's linear schedule: ``from_length`` until ``from_step``, ``to_length`` after."""
+        a, b, lo, hi = self.rollout_schedule
+        frac = 0.0 if b == a else min(max((env_steps - a) / (b - a), 0.0), 1.0)
+        return int(round(lo + frac * (hi - lo)))
+
+
+def pooled_embedding(tokens: Tensor, mask: Tensor) -> Tensor:
+    """z = [masked mean, masked max, count / N] of (..., N, D) tokens: (..., 2D + 1); the
+    empty set pools to zeros."""
+    w = mask.to(tokens.dtype).unsqueeze(-1)
+    count = w.sum(-2)
+    mean = (tokens * w).sum(-2) / count.clamp(min=1.0)
+    peak = torch.where(w > 0, tokens, torch.full_like(tokens, -1e4)).amax(-2)
+    peak = torch.where(count > 0, peak, torch.zeros_like(peak))
+    return torch.cat([mean, peak, count / mask.shape[-1]], dim=-1)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent affine maps applied in one batched matmul: (E, B, i) → (E, B, o)."""
+
+    def __init__(self, members: int, n_in: int, n_out: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.randn(members, n_in, n_out) / np.sqrt(n_in))
+        self.bias = nn.Parameter(torch.zeros(members, 1, n_out))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class DynamicsEnsemble(nn.Module):
+    """Gaussian MLPs p_k(Δz, r, ℓ' | z, a) with learned, softly bounded log-variances (MBPO's
+    PE model) and a termination logit per member; inputs standardised by stored statistics."""
+
+    def __init__(self, members: int, obs_dim: int, action_dim: int, hidden: int, layers: int):
+        super().__init__()
+        n_in, self.n_out = obs_dim + action_dim, obs_dim + 2
+        dims = [n_in] + [hidden] * layers
+        self.body = nn.ModuleList(EnsembleLinear(members, a, b)
+                                  for a, b in zip(dims[:-1], dims[1:], strict=True))
+        self.head = EnsembleLinear(members, hidden, 2 * self.n_out + 1)
+        self.max_logvar = nn.Parameter(torch.full((self.n_out,), 0.5))
+        self.min_logvar = nn.Parameter(torch.full((self.n_out,), -10.0))
+        self.register_buffer("in_mean", torch.zeros(n_in))
+        self.register_buffer("in_std", torch.ones(n_in))
+        self.register_buffer("elite_index", torch.arange(members))
+
+    def forward(self, z: Tensor, a: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """(E, B, ·) inputs → mean (E, B, n_out), log-variance (E, B, n_out), done logit (E, B)."""
+        x = (torch.cat([z, a], dim=-1) - self.in_mean) / self.in_std
+        for layer in self.body:
+            x = nn.functional.silu(layer(x))
+        out = self.head(x)
+        mean, logvar, done = out.split([self.n_out, self.n_out, 1], dim=-1)
+        logvar = self.max_logvar - nn.functional.softplus(self.max_logvar - logvar)
+        logvar = self.min_logvar + nn.functional.softplus(logvar - self.min_logvar)
+        return mean, logvar, done.squeeze(-1)
+
+
+class MbpoModel(nn.Module):
+    """Encoder (frozen stage-1 artifact), gate, ensemble, actor, twin Q (and its target)."""
+
+    def __init__(self, encoder: SemanticEncoder, p: MbpoParams):
+        super().__init__()
+        e = encoder.params
+        obs_dim = 2 * e.token_dim + 1
+        self.encoder = encoder.requires_grad_(False)
+        self.gate = Gate(e.token_dim, p.gate_hidden)
+        self.dynamics = DynamicsEnsemble(p.ensemble_size, obs_dim, e.action_dim,
+                                         p.model_hidden, p.model_layers)
+        self.actor = SquashedGaussianActor(obs_dim, e.action_dim, p.hidden_dim)
+        self.critic = TwinQ(obs_dim, e.action_dim, p.hidden_dim)
+        self.critic_target = TwinQ(obs_dim, e.action_dim, p.hidden_dim).requires_grad_(False)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.log_temperature = nn.Parameter(torch.tensor(float(np.log(p.initial_temperature))))
+        self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
+
+
+class MbpoAgent(LearnedTokenAgent):
+    """The Agent protocol of ``mbpo``: pool what arrived, act with the SAC actor (a sample
+    while training, uniform before ``prefill_steps``; tanh(μ) at evaluation)."""
+
+    name, label, params_type, selectors = "mbpo", "MBPO", MbpoParams, "policy"
+
+    def new_model(self, encoder: SemanticEncoder) -> MbpoModel:
+        return MbpoModel(encoder, self.params)
+
+    def make_learner(self, gamma: float, seed: int, total_steps: int):
+        from .mbpo_learn import MbpoLearner
+
+        return MbpoLearner(self, gamma, seed)
+
+    def reset(self, info: dict[str, Any], seed: int) -> dict:
+        return {"rng": np.random.default_rng([seed, 0x3B])}
+
+    @torch.inference_mode()
+    def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
+        tokens, mask = self.server_tokens(reception)
+        z = pooled_embedding(tokens, mask)
+        if self.explore and int(self.model.env_steps) < self.params.prefill_steps:
+            action = torch.rand(1, 3, generator=self.generator) * 2 - 1
+        elif self.explore:
+            action, _ = self.model.actor(z, torch.randn(1, 3, generator=self.generator))
+        else:
+            action, _ = self.model.actor(z, deterministic=True)
+        return state, action[0].numpy().astype(np.float32), {"z": z[0].numpy()}
