@@ -172,7 +172,8 @@ TINY = {
     "ppo": ["method.rollout_steps=64", "method.minibatches=4", "method.epochs=2"],
     "mbpo": ["method.prefill_steps=64", "method.model_train_every=50", "method.model_updates=5",
              "method.rollout_batch=16", "method.batch_size=32", "method.gate_batch=8",
-             "method.gate_every=1", "method.rollout_schedule=[0,200,1,3]"],
+             "method.gate_every=1", "method.gate_start_steps=0",
+             "method.rollout_schedule=[0,200,1,3]"],
 }
 KEYS = {
     "ac": ["train/policy_loss", "train/value_loss", "train/explained_variance"],

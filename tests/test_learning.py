@@ -1,33 +1,55 @@
-"""A small learning run: WM-CDT learns the easy world from the tokens it selects (slow).
+"""Small learning runs: every trained method learns the easy world from the tokens it selects
+(slow).
 
-The acceptance bound of docs/results.md: at 96 bits/slot on ``world=easy``, ``wmcdt train``
-for ENV_STEPS env steps (stage 1 included, a few minutes on 2 cores) gives a controller that
-``wmcdt eval`` measures at >= 90 % success over 20 fixed eval episodes.
+The acceptance bounds of docs/results.md: at 96 bits/slot on ``world=easy``, ``wmcdt train``
+for the stated env steps (stage 1 included, shared by the runs of this module) gives a
+controller that ``wmcdt eval`` measures at the stated success rate over 20 fixed eval
+episodes.
 """
 
 from __future__ import annotations
 
 import pytest
+from typer.testing import CliRunner
 
 from wmcdt_cli.cli import app
 from wmcdt_cli.runlog import read_topics
 
-ENV_STEPS = 10000
-SETTINGS = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
-            "pretrain.steps=600", f"train.env_steps={ENV_STEPS}", "train.eval_every=3000",
-            "train.eval_episodes=5", "train.checkpoint_every=100000", "method.prefill_steps=1000",
-            "method.gate_start_steps=6000", "progress=false"]
+COMMON = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
+          "pretrain.steps=600", "train.eval_every=100000", "train.eval_episodes=5",
+          "train.checkpoint_every=100000", "progress=false"]
+# method → (env steps, success threshold, method settings); the figures measured at these
+# settings are in docs/results.md
+RUNS = {
+    "wmcdt": (10_000, 0.9, ["method.prefill_steps=1000", "method.gate_start_steps=6000"]),
+    "ac": (20_000, 0.7, []),
+    "ac_rrl": (20_000, 0.8, []),
+    "ppo": (20_000, 0.8, []),
+    "mbpo": (20_000, 0.5, []),
+}
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory):
+    """One runs root for the module, so that stage 1 is trained once."""
+    root = tmp_path_factory.mktemp("learning") / "runs"
+    return CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1", "WMCDT_RUNS_ROOT": str(root)}), root
 
 
 @pytest.mark.slow
-def test_wmcdt_reaches_90_percent_success_on_the_easy_world(runner, runs_root):
-    trained = runner.invoke(app, ["train", *SETTINGS])
+@pytest.mark.parametrize("method", list(RUNS))
+def test_each_method_learns_the_easy_world(method, shared):
+    runner, root = shared
+    steps, threshold, extra = RUNS[method]
+    settings = [f"method={method}", *COMMON, f"train.env_steps={steps}", *extra]
+    trained = runner.invoke(app, ["train", *settings])
     assert trained.exit_code == 0, trained.output
-    evaluated = runner.invoke(app, ["eval", "--episodes", "20", "method=wmcdt", *SETTINGS])
+    evaluated = runner.invoke(app, ["eval", "--episodes", "20", *settings])
     assert evaluated.exit_code == 0, evaluated.output
-    log = read_topics(runs_root / "default/wmcdt-civ/budget=96/seed=0/eval-budget=96.mcap",
+    selector = "civ" if method == "wmcdt" else "policy"
+    log = read_topics(root / f"default/{method}-{selector}/budget=96/seed=0/eval-budget=96.mcap",
                       ["/episode", "/step"])
     episodes = log.records["/episode"]
     success = sum(e["success"] for e in episodes) / len(episodes)
-    assert success >= 0.9, [(e["success"], e["collision"], e["length"]) for e in episodes]
+    assert success >= threshold, [(e["success"], e["collision"], e["length"]) for e in episodes]
     assert all(s["bits"] <= 96 for s in log.records["/step"])

@@ -122,7 +122,8 @@ class MbpoLearner:
         metrics: dict[str, float] = {}
         for _ in range(self.p.updates_per_step):
             metrics = self._sac()
-            if self.updates % self.p.gate_every == 0 and self.agent.selector.learned:
+            if self.updates % self.p.gate_every == 0 and self.agent.selector.learned and \
+                    env_steps >= self.p.gate_start_steps:
                 metrics.update(self._gate())
             self.updates += 1
         metrics["train/alpha"] = self.price.update()

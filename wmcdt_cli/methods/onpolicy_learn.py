@@ -216,7 +216,8 @@ class OnPolicyLearner:
         loss, metrics = advantage_actor_critic_loss(new["log_prob"], advantages, new["value"],
                                                     returns, entropy, p.value_coef, 1.0)
         self._step(loss)
-        return metrics
+        return {**metrics, "train/entropy": new["entropy"].mean().item(),
+                "train/gate_entropy": new["gate_entropy"].mean().item()}
 
     def _ppo(self, batch, old, advantages, returns) -> dict[str, float]:
         p, size = self.p, batch["first"].shape[0]
@@ -238,7 +239,8 @@ class OnPolicyLearner:
                 self._step(policy + p.value_coef * value - entropy)
                 logs.append({**metrics, "train/policy_loss": policy.item(),
                              "train/value_loss": value.item(),
-                             "train/entropy": new["entropy"].mean().item()})
+                             "train/entropy": new["entropy"].mean().item(),
+                             "train/gate_entropy": new["gate_entropy"].mean().item()})
             if p.target_kl is not None and logs[-1]["train/approx_kl"] > p.target_kl:
                 break
         return {k: float(np.mean([x[k] for x in logs])) for k in logs[0]}
