@@ -259,3 +259,14 @@ def test_a_random_selector_trains_the_controller_alone(runner, runs_root):
     run = runs_root / "default/ac-random/budget=96/seed=0"
     episodes = records(run)["/episode"]
     assert episodes and all(e["selector"] == "random" for e in episodes)
+
+
+def test_the_policy_gate_sends_its_expected_count_at_evaluation():
+    from wmcdt_cli.selection import Selector
+
+    lengths = np.full(8, 8)
+    p = np.array([0.4, 0.3, 0.45, 0.1, 0.35, 0.2, 0.05, 0.15])  # all below ½, Σ p = 2.0
+    mask = Selector("policy").select(lengths, 96, np.random.default_rng(0), p)
+    np.testing.assert_array_equal(np.flatnonzero(mask), [0, 2])
+    capped = Selector("policy").select(lengths, 8, np.random.default_rng(0), np.ones(8))
+    assert capped.sum() == 1  # and never more than the budget

@@ -16,7 +16,7 @@ from wmcdt_cli.cli import app
 from wmcdt_cli.runlog import read_topics
 
 COMMON = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
-          "pretrain.steps=600", "train.eval_every=100000", "train.eval_episodes=5",
+          "pretrain.steps=600", "train.eval_every=3000", "train.eval_episodes=5",
           "train.checkpoint_every=100000", "progress=false"]
 # method → (env steps, success threshold, method settings); the figures measured at these
 # settings are in docs/results.md

@@ -16,7 +16,7 @@ from ..control.sac import (
     soft_q_target,
     temperature_loss,
 )
-from ..selection import bernoulli_log_prob, fit_budget, gate_priority, sample_selection
+from ..selection import bernoulli_log_prob, sample_selection
 from ..semantics import nearest_codes
 from .learned import NonFiniteLoss, PriceTracker
 from .mbpo import pooled_embedding
@@ -78,7 +78,7 @@ class MbpoLearner:
         self.price = PriceTracker(m.alpha, agent.fixed, gamma, p.price_mode, p.price_value,
                                   p.price_window)
         self.pending: dict | None = None  # slot t, waiting for z_{t+1} and ℓ_{t+1}
-        self.updates, self.model_metrics = 0, {}
+        self.updates, self.model_metrics, self.gate_metrics = 0, {}, {}
 
     # ---- data ---------------------------------------------------------------------------------
     def record(self, slot) -> None:
@@ -106,7 +106,7 @@ class MbpoLearner:
         codes = nearest_codes(enc.encode(image, proprio), enc.codebook)
         full = enc.tokens(enc.codebook[codes])
         p = torch.sigmoid(self.model.gate(full))[0].numpy()
-        mask = fit_budget(gate_priority(p), agent.fixed, agent.context.budget)
+        mask = agent.selector.select(agent.fixed, agent.context.budget, self.rng, p)
         m = torch.from_numpy(mask.astype(np.float32))[None]
         return pooled_embedding(full * m.unsqueeze(-1), m)[0].numpy(), float(mask @ agent.fixed)
 
@@ -124,13 +124,13 @@ class MbpoLearner:
             metrics = self._sac()
             if self.updates % self.p.gate_every == 0 and self.agent.selector.learned and \
                     env_steps >= self.p.gate_start_steps:
-                metrics.update(self._gate())
+                self.gate_metrics = self._gate()
             self.updates += 1
         metrics["train/alpha"] = self.price.update()
         if env_steps % LOG_EVERY:
             return None
         metrics["train/update_ms"] = 1e3 * (time.perf_counter() - start)
-        return {**self.model_metrics, **metrics}
+        return {**self.model_metrics, **self.gate_metrics, **metrics}
 
     # ---- the model ----------------------------------------------------------------------------
     def _model_data(self) -> tuple[Tensor, ...]:

@@ -8,7 +8,9 @@ does not depend on the gate's parameters ϖ. The sample b_t is then the policy's
 the channel, the budget and the world are its environment, which makes the score-function
 gradient ∇_ϖ log π(b_t | z_t) · Â_t an unbiased estimate of ∇_ϖ E[Σ γ^t (r_t − α ℓ_t)]; a
 truncation by p itself (TopM) would make what is sent depend on ϖ and bias it.
-At evaluation the gate sends TopM ∩ {p > ½}, as WM-CDT does.
+At evaluation (no sampling) the gate sends its K most probable tokens, K = round(Σ_n p_n) the
+expected size of its sample, within the budget. WM-CDT's rule TopM ∩ {p > ½} would send nothing
+from a gate whose p are all below ½, although its samples hold Σ p tokens on average.
 """
 
 from __future__ import annotations
@@ -32,6 +34,13 @@ def sample_selection(probabilities: np.ndarray, lengths: np.ndarray, budget_bits
     sampled = (rng.random(p.shape[0]) < p).astype(np.int8)
     order = np.where(sampled == 1, rng.random(p.shape[0]), -np.inf)
     return sampled, fit_budget(order, lengths, budget_bits)
+
+
+def expected_count_topk(probabilities: np.ndarray, lengths: np.ndarray, budget_bits: int,
+                        header_bits: int = 0) -> np.ndarray:
+    """The deterministic choice: the round(Σ p) most probable tokens that fit the budget."""
+    p = np.asarray(probabilities, np.float64)
+    return fit_budget(p, lengths, budget_bits, header_bits, limit=int(round(p.sum())))
 
 
 def bernoulli_log_prob(logits: Tensor, sampled: Tensor) -> Tensor:

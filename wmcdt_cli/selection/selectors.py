@@ -82,6 +82,8 @@ class Selector:
         elif self.learned:
             if scores is None:
                 raise ValueError(f"selector {self.kind} needs the gate's probabilities")
+            if self.kind == policy_gate.KIND:
+                return policy_gate.expected_count_topk(scores, lengths, budget_bits, header_bits)
             priority = gate_priority(scores)
         elif self.kind == "fixed_topk":
             order = self.positions or _centre_out(self.grid_rows, self.grid_cols)
