@@ -66,10 +66,18 @@ def sac_critic_loss(q1: Tensor, q2: Tensor, target: Tensor) -> tuple[Tensor, dic
     return loss, {"train/q_loss": loss.item(), "train/q_mean": q1.mean().item()}
 
 
-def sac_actor_loss(q1: Tensor, q2: Tensor, log_prob: Tensor,
+def cost_q_target(cost: Tensor, done: Tensor, next_c1: Tensor, next_c2: Tensor,
+                  gamma: float) -> Tensor:
+    """y_c = c + γ (1 − d) max(C̄₁, C̄₂)(z', a'): the cost critic's target, pessimistic (the
+    larger estimate) as the reward critic's min is."""
+    return cost + gamma * (1.0 - done) * torch.max(next_c1, next_c2)
+
+
+def sac_actor_loss(value: Tensor, log_prob: Tensor,
                    temperature: float) -> tuple[Tensor, dict[str, float]]:
-    """E[τ log π(a|z) − min(Q₁, Q₂)(z, a)], a ~ π(·|z) reparameterised (SAC eq. 7)."""
-    loss = (temperature * log_prob - torch.min(q1, q2)).mean()
+    """E[τ log π(a|z) − Q(z, a)], a ~ π(·|z) reparameterised (SAC eq. 7); ``value`` is the
+    critic's estimate at (z, a), e.g. min(Q₁, Q₂) − α max(C₁, C₂) for a shaped objective."""
+    loss = (temperature * log_prob - value).mean()
     return loss, {"train/actor_loss": loss.item(), "train/entropy": -log_prob.mean().item()}
 
 

@@ -7,8 +7,10 @@ The server's state is a fixed pooled embedding of the received tokens, without a
 A probabilistic ensemble p_k(z_{t+1} − z_t, r_t, ℓ_{t+1} | z_t, a_t) of ``ensemble_size``
 Gaussian MLPs (the ``elites`` of lowest held-out error are used) and a termination classifier
 are fitted to real transitions; short branched rollouts from real z_t under the current actor
-fill a model buffer; SAC learns π(a|z) and Q(z, a) on batches that mix ``real_ratio`` real
-with model transitions, on the shaped reward r_t − α ℓ_{t+1}. The gate, not part of SAC's
+fill a model buffer; SAC learns π(a|z) on batches that mix ``real_ratio`` real with model
+transitions, on the shaped reward r_t − α ℓ_{t+1}. As in Lagrangian safe RL, the reward and
+the bit cost have their own critics, Q(z, a) − α U C(z, a), so the Dinkelbach price can move
+without invalidating what the critics have learned. The gate, not part of SAC's
 action, is trained with the critic's soft value: for real z_t's tokens it samples K choices
 b^k, scores each by V(z(b^k)) − α ℓ(b^k) and ascends the score-function gradient with a
 leave-one-out baseline (docs/methods.md).
@@ -144,7 +146,13 @@ class DynamicsEnsemble(nn.Module):
 
 
 class MbpoModel(nn.Module):
-    """Encoder (frozen stage-1 artifact), gate, ensemble, actor, twin Q (and its target)."""
+    """Encoder (frozen stage-1 artifact), gate, ensemble, actor, twin reward and cost critics
+    (and their targets)."""
+
+    def shaped_value(self, z: Tensor, action: Tensor, price_per_budget: float) -> Tensor:
+        """min(Q₁, Q₂) − αU · max(C₁, C₂): the value of r − αℓ, pessimistic in both parts."""
+        return torch.min(*self.critic(z, action)) - price_per_budget * torch.max(
+            *self.cost_critic(z, action))
 
     def __init__(self, encoder: SemanticEncoder, p: MbpoParams):
         super().__init__()
@@ -158,6 +166,11 @@ class MbpoModel(nn.Module):
         self.critic = TwinQ(obs_dim, e.action_dim, p.hidden_dim)
         self.critic_target = TwinQ(obs_dim, e.action_dim, p.hidden_dim).requires_grad_(False)
         self.critic_target.load_state_dict(self.critic.state_dict())
+        # the cost critic: C(z, a) = E[Σ γ^k ℓ_{t+1+k} / U], so that Q − αU·C is the shaped
+        # value for whatever α the price is at (no critic re-learns when α moves)
+        self.cost_critic = TwinQ(obs_dim, e.action_dim, p.hidden_dim)
+        self.cost_target = TwinQ(obs_dim, e.action_dim, p.hidden_dim).requires_grad_(False)
+        self.cost_target.load_state_dict(self.cost_critic.state_dict())
         self.log_temperature = nn.Parameter(torch.tensor(float(np.log(p.initial_temperature))))
         self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
         self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))

@@ -10,6 +10,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..control.sac import (
+    cost_q_target,
     polyak,
     sac_actor_loss,
     sac_critic_loss,
@@ -69,10 +70,11 @@ class MbpoLearner:
         self.imagined = TransitionBuffer(p.model_capacity, obs_dim, enc.action_dim)
         self.rng = np.random.default_rng([seed, 0x3B0])
         self.generator = torch.Generator().manual_seed(seed + 3)
+        self.critic_params = [*m.critic.parameters(), *m.cost_critic.parameters()]
         self.optimizers = {
             "model": torch.optim.Adam(m.dynamics.parameters(), lr=p.model_lr, weight_decay=1e-5),
             "actor": torch.optim.Adam(m.actor.parameters(), lr=p.actor_lr),
-            "critic": torch.optim.Adam(m.critic.parameters(), lr=p.critic_lr),
+            "critic": torch.optim.Adam(self.critic_params, lr=p.critic_lr),
             "temperature": torch.optim.Adam([m.log_temperature], lr=p.actor_lr),
             "gate": torch.optim.Adam(m.gate.parameters(), lr=p.gate_lr)}
         self.price = PriceTracker(m.alpha, agent.fixed, gamma, p.price_mode, p.price_value,
@@ -170,7 +172,7 @@ class MbpoLearner:
             rows = torch.from_numpy(train[self.rng.integers(0, len(train),
                                                             (members, p.model_batch))])
             loss, _ = self._model_loss(z[rows], a[rows], target[rows], done[rows])
-            self._step("model", loss, dyn)
+            self._step("model", loss, dyn.parameters())
         with torch.no_grad():
             h = torch.from_numpy(hold).expand(members, -1)
             _, mse = self._model_loss(z[h], a[h], target[h], done[h])
@@ -221,26 +223,36 @@ class MbpoLearner:
         return {k: torch.cat([real[k], model[k]]) for k in real}
 
     def _sac(self) -> dict[str, float]:
-        m, b = self.model, self._batch()
+        m, b, p = self.model, self._batch(), self.p
         temperature = float(m.log_temperature.detach().exp())
-        reward = b["reward"] - float(m.alpha) * b["next_bits"]  # r_t − α ℓ_{t+1}
+        scale = float(self.agent.context.budget) or 1.0
+        price = float(m.alpha) * scale  # α per budget-normalised bit
         with torch.no_grad():
             next_a, next_lp = m.actor(b["next_z"])
-            target = soft_q_target(reward, b["done"], *m.critic_target(b["next_z"], next_a),
-                                   next_lp, self.gamma, temperature)
-        critic_loss, metrics = sac_critic_loss(*m.critic(b["z"], b["action"]), target)
-        self._step("critic", critic_loss, m.critic)
+            y_r = soft_q_target(b["reward"], b["done"], *m.critic_target(b["next_z"], next_a),
+                                next_lp, self.gamma, temperature)
+            y_c = cost_q_target(b["next_bits"] / scale, b["done"],
+                                *m.cost_target(b["next_z"], next_a), self.gamma)
+        loss_r, metrics = sac_critic_loss(*m.critic(b["z"], b["action"]), y_r)
+        loss_c, cost_metrics = sac_critic_loss(*m.cost_critic(b["z"], b["action"]), y_c)
+        self._step("critic", loss_r + loss_c, self.critic_params)
         action, log_prob = m.actor(b["z"])
-        m.critic.requires_grad_(False)
-        actor_loss, actor_metrics = sac_actor_loss(*m.critic(b["z"], action), log_prob,
-                                                   temperature)
-        m.critic.requires_grad_(True)
-        self._step("actor", actor_loss, m.actor)
+        for critic in (m.critic, m.cost_critic):
+            critic.requires_grad_(False)
+        actor_loss, actor_metrics = sac_actor_loss(m.shaped_value(b["z"], action, price),
+                                                   log_prob, temperature)
+        for critic in (m.critic, m.cost_critic):
+            critic.requires_grad_(True)
+        self._step("actor", actor_loss, m.actor.parameters())
         t_loss, t_metrics = temperature_loss(m.log_temperature, log_prob, self.target_entropy)
         self._step("temperature", t_loss, None)
-        polyak(m.critic_target, m.critic, self.p.tau)
+        polyak(m.critic_target, m.critic, p.tau)
+        polyak(m.cost_target, m.cost_critic, p.tau)
         return {**metrics, **actor_metrics, **t_metrics,
-                "train/shaped_reward": reward.mean().item()}
+                "train/cost_q_loss": cost_metrics["train/q_loss"],
+                "train/cost_q_mean": cost_metrics["train/q_mean"],
+                "train/shaped_reward": (b["reward"] - float(m.alpha) * b["next_bits"]).mean()
+                .item()}
 
     def _gate(self) -> dict[str, float]:
         """Score-function step on E_b[V(z(b)) − α ℓ(b)] with a leave-one-out baseline."""
@@ -259,24 +271,25 @@ class MbpoLearner:
         with torch.no_grad():
             z = pooled_embedding(rep * mask.unsqueeze(-1), mask)
             a, lp = m.actor(z)
-            v = torch.min(*m.critic(z, a)) - m.log_temperature.exp() * lp
+            scale = float(agent.context.budget) or 1.0
+            v = m.shaped_value(z, a, float(m.alpha) * scale) - m.log_temperature.exp() * lp
             v = (v - float(m.alpha) * (mask @ torch.from_numpy(agent.fixed).float()))
             v = v.reshape(-1, p.gate_samples)
             baseline = (v.sum(1, keepdim=True) - v) / (p.gate_samples - 1)
         log_prob = bernoulli_log_prob(logits.repeat_interleave(p.gate_samples, dim=0), sampled)
         loss = -(log_prob.reshape(-1, p.gate_samples) * (v - baseline)).mean()
-        self._step("gate", loss, m.gate)
+        self._step("gate", loss, m.gate.parameters())
         return {"selector/pg_loss": loss.item(), "selector/sent_tokens": float(mask.sum(1).mean()),
                 "selector/mean_p": float(probs.mean())}
 
-    def _step(self, name: str, loss: Tensor, module: nn.Module | None) -> None:
+    def _step(self, name: str, loss: Tensor, params) -> None:
         if not torch.isfinite(loss):
             raise NonFiniteLoss(f"the mbpo {name} loss is {float(loss.detach())}")
         opt = self.optimizers[name]
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        if module is not None:
-            nn.utils.clip_grad_norm_(module.parameters(), self.p.grad_clip)
+        if params is not None:
+            nn.utils.clip_grad_norm_(params, self.p.grad_clip)
         opt.step()
 
     # ---- checkpoints --------------------------------------------------------------------------
