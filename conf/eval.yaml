@@ -37,6 +37,12 @@ eval:
   # Evaluate the trained controller with another selector than the one it was trained with
   # (e.g. eval.selector=random); the log is then eval-budget=<U>-selector=<name>.mcap.
   selector: null
+civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true counterfactual gain
+  states: 50               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
+  replicates: 4            # K channel futures per (slot, token), shared by the two arms
+  horizon_slots: 40        # slots of the true closed-loop rollouts (20 s; default-world episodes last ~20-120)
+  sample_prob: 0.1         # chance that a slot with a non-empty packet is sampled
+  max_episodes: 200
 train:                     # `wmcdt train` (learned methods); the CPU preset: about 1 h (stage 1 ~5 min, updates ~50 min)
   env_steps: 100000
   eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)

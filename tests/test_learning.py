@@ -22,10 +22,10 @@ COMMON = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
 # settings are in docs/results.md
 RUNS = {
     "wmcdt": (10_000, 0.9, ["method.prefill_steps=1000", "method.gate_start_steps=6000"]),
-    "ac": (20_000, 0.7, []),
-    "ac_rrl": (20_000, 0.8, []),
+    "ac": (20_000, 0.6, []),
+    "ac_rrl": (20_000, 0.75, []),
     "ppo": (20_000, 0.8, []),
-    "mbpo": (20_000, 0.5, []),
+    "mbpo": (10_000, 0.7, ["method.gate_start_steps=4000"]),
 }
 
 

@@ -165,6 +165,69 @@ def train_command(
     run_hydra("eval", _train_task, [*flags, *overrides], prog="wmcdt train")
 
 
+def _civ_task(cfg: DictConfig) -> None:
+    from rich.progress import Progress
+
+    from .analysis.civ import civ_markdown, load_civ, write_civ_report
+    from .civ_corr import civ_corr
+
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    console = Console(stderr=True)
+    with Progress(console=console, disable=not bool(cfg.progress), transient=True) as bar:
+        task = bar.add_task("civ-corr: slots measured", total=int(cfg.civ.states))
+        try:
+            result = civ_corr(cfg, run_dir, lambda done, _: bar.update(task, completed=done),
+                              log=console.print)
+        except UserError as exc:
+            fail(str(exc))
+    pairs, problems = load_civ([result.log_path])
+    if problems or pairs.height == 0:
+        fail(f"{result.log_path} holds no /civ record (no slot sent a token); raise "
+             "civ.sample_prob or civ.max_episodes")
+    table = write_civ_report(pairs, run_dir / "civ-corr")
+    out = Console()
+    out.print(civ_markdown(table), soft_wrap=True)
+    out.print(f"{result.states} slots, {result.pairs} token pairs in {result.wall_s:.0f} s; "
+              f"log: {result.log_path}; table and figure: {run_dir / 'civ-corr'}.{{md,csv,tex,"
+              "png,pdf}", soft_wrap=True)
+
+
+@app.command("civ-corr", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
+def civ_corr_command(
+    ctx: typer.Context,
+    run: Annotated[Path | None, typer.Option(help="Trained WM-CDT run directory.")] = None,
+    states: Annotated[int | None, typer.Option(help="Decision slots to sample (N).")] = None,
+    replicates: Annotated[
+        int | None, typer.Option(help="Channel futures per token (K).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing civ-corr.mcap.")] = False,
+) -> None:
+    """CIV̂, myopic VoI, saliency and confidence of sent tokens against their true
+    counterfactual gain: [bold]civ-corr.mcap[/] and a correlation table with a scatter."""
+    from .civ_corr import civ_preflight
+
+    try:
+        flags, overrides = split_args(list(ctx.args))
+        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+            overrides.insert(0, "method=wmcdt")
+        for name, value in (("states", states), ("replicates", replicates)):
+            if value is not None:
+                if value < 1:
+                    raise UserError(f"--{name} {value}; give at least 1")
+                overrides.append(f"civ.{name}={value}")
+        if run is not None:
+            if not run.is_dir():
+                raise UserError(f"--run {run} does not exist; pass a trained run directory")
+            overrides.append(f"run_dir={_quote(run.resolve())}")
+        if force:
+            overrides.append("force=true")
+        for cfg in compose_checked("eval", overrides):
+            civ_preflight(cfg, Path(cfg.run_dir))
+    except UserError as exc:
+        fail(str(exc))
+    run_hydra("eval", _civ_task, [*flags, *overrides], prog="wmcdt civ-corr")
+
+
 def _pretrain_task(cfg: DictConfig) -> None:
     from omegaconf import OmegaConf
 

@@ -45,6 +45,15 @@ class TrainLoopSchema:
 
 
 @dataclass
+class CivSchema:
+    states: int = 50
+    replicates: int = 4
+    horizon_slots: int = 40
+    sample_prob: float = 0.1
+    max_episodes: int = 200
+
+
+@dataclass
 class EvalSchema:
     experiment_name: str = MISSING
     budget: int = MISSING
@@ -57,6 +66,7 @@ class EvalSchema:
     force: bool = False
     eval: EvalLoopSchema = field(default_factory=EvalLoopSchema)
     train: TrainLoopSchema = field(default_factory=TrainLoopSchema)
+    civ: CivSchema = field(default_factory=CivSchema)
     progress: bool = True
     world: Any = MISSING
     channel: Any = MISSING

@@ -17,7 +17,8 @@ class Channel(Protocol):
     ``advance(x, y, z, speed_mps, dt_s)`` moves the link state to the UAV's new pose after a
     slot of ``dt_s`` seconds; ``link()`` is the current (snr_db, los), None where undefined;
     ``transmit(mask, codes, bits)`` sends this slot's packet and returns its ``Reception``.
-    ``snapshot()``/``restore()`` save and reload the complete state, random streams included.
+    ``snapshot()``/``restore()`` save and reload the complete state, random streams included;
+    ``reseed(seed)`` replaces the random streams only (a fork's own channel future).
     """
 
     name: str
@@ -33,6 +34,8 @@ class Channel(Protocol):
     def snapshot(self) -> Any: ...
 
     def restore(self, snap: Any) -> None: ...
+
+    def reseed(self, seed: int) -> None: ...
 
 
 class Streams:

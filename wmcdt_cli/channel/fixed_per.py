@@ -82,6 +82,10 @@ class FixedPerChannel:
             self.params.bits_per_token)
         return Reception(received, out, lost, corrupted, None, per, None)
 
+    def reseed(self, seed: int) -> None:
+        """A fresh random future (fades, losses) from ``seed``; the current state is kept."""
+        self._streams = Streams(seed)
+
     def snapshot(self) -> tuple:
         return self._streams.snapshot(), self._bad
 

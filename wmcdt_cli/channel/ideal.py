@@ -31,6 +31,9 @@ class IdealChannel:
         return Reception(mask.copy(), np.asarray(codes, np.int64).copy(), zeros, zeros, None,
                          0.0 if bits > 0 else None, None)
 
+    def reseed(self, seed: int) -> None:
+        """Nothing is random."""
+
     def snapshot(self) -> None:
         return None
 

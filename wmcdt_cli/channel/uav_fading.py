@@ -199,6 +199,10 @@ class UavFadingChannel:
             self.params.bits_per_token)
         return Reception(received, out, lost, corrupted, snr_db, per, los)
 
+    def reseed(self, seed: int) -> None:
+        """A fresh random future (fades, losses) from ``seed``; the current state is kept."""
+        self._streams = Streams(seed)
+
     def snapshot(self) -> tuple:
         return self._state.copy(), self._streams.snapshot(), self._static
 

@@ -352,6 +352,12 @@ class UAVWorldEnv(gym.Env):
         if self.channel is not None:
             self.channel.restore(snap.channel)
 
+    def reseed_channel(self, seed: int) -> None:
+        """Give the uplink a fresh random future from ``seed`` (e.g. after ``restore``, so that
+        forks of one state see different channel futures); its current state is kept."""
+        if self.channel is not None:
+            self.channel.reseed(seed)
+
     def observation(self) -> dict[str, np.ndarray]:
         """The observation of the current state (e.g. right after ``restore``)."""
         return self._observation()

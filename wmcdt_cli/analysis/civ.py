@@ -1,0 +1,121 @@
+"""The CIV correlation table and scatter (paper Sec. V-F, Fig. civ), from ``/civ`` logs only.
+
+Each ``/civ`` record pairs one token's estimated values (``civ``, ``myopic_voi``, ``saliency``,
+``confidence``) with its measured true counterfactual gain. Per metric: Pearson r, Spearman ρ
+and Kendall τ_b against the true gain, each with a pair-bootstrap 95 % interval, and the
+least-squares line metric ≈ slope · gain + intercept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from wmcdt_cli.analysis.robust import correlation_ci, fit_line, kendall_tau, pearson, spearman
+from wmcdt_cli.runlog import read_topics
+
+CIV_TOPIC = "/civ"
+METRICS = ("civ", "myopic_voi", "saliency", "confidence")
+LABELS = {"civ": "CIV (twin, H slots)", "myopic_voi": "myopic VoI (H = 1)",
+          "saliency": "saliency ‖∂Ω/∂z_n‖", "confidence": "confidence"}
+# in return units, so "estimate = true gain" is the ideal line; the others are scores
+RETURN_UNITS = ("civ", "myopic_voi")
+
+
+def load_civ(files: Iterable[Path]) -> tuple[pl.DataFrame, list[str]]:
+    """Every ``/civ`` record of ``files`` (with a ``file`` column) and one line per damaged
+    file; a damaged file's records are left out entirely, never mixed in."""
+    rows, problems = [], []
+    for file in files:
+        log = read_topics(file, [CIV_TOPIC])
+        if not log.complete:
+            problems.append(f"{log.problem} (its /civ records are skipped)")
+            continue
+        rows.extend({**r, "file": str(file)} for r in log.records[CIV_TOPIC])
+    return pl.DataFrame(rows) if rows else pl.DataFrame(), problems
+
+
+def civ_table(pairs: pl.DataFrame, reps: int = 2000, level: float = 0.95,
+              seed: int = 0) -> pl.DataFrame:
+    """One row per metric: the correlations with their intervals and the fitted line."""
+    gain = pairs["true_gain"].to_numpy().astype(np.float64)
+    rows = []
+    for metric in METRICS:
+        if metric not in pairs.columns:
+            continue
+        values = pairs[metric].to_numpy().astype(np.float64)
+        row: dict[str, float | str | int] = {"metric": metric, "pairs": len(values)}
+        for name, statistic in (("pearson", pearson), ("spearman", spearman),
+                                ("kendall", kendall_tau)):
+            point, low, high = correlation_ci(values, gain, statistic, reps, level, seed)
+            row.update({name: point, f"{name}_low": low, f"{name}_high": high})
+        row["slope"], row["intercept"] = fit_line(gain, values)
+        rows.append(row)
+    return pl.DataFrame(rows)
+
+
+def _cell(row: dict, name: str) -> str:
+    return f"{row[name]:.3f} [{row[name + '_low']:.3f}, {row[name + '_high']:.3f}]"
+
+
+def civ_markdown(table: pl.DataFrame) -> str:
+    head = ("| metric | pairs | Pearson r [95 % CI] | Spearman ρ [95 % CI] | Kendall τ [95 % CI] "
+            "| slope | intercept |\n|---|---:|---|---|---|---:|---:|\n")
+    return head + "".join(
+        f"| {LABELS[r['metric']]} | {r['pairs']} | {_cell(r, 'pearson')} | "
+        f"{_cell(r, 'spearman')} | {_cell(r, 'kendall')} | {r['slope']:.3g} | "
+        f"{r['intercept']:.3g} |\n" for r in table.iter_rows(named=True))
+
+
+def civ_latex(table: pl.DataFrame) -> str:
+    lines = [r"\begin{tabular}{lrlllrr}", r"\toprule",
+             r"metric & pairs & Pearson $r$ & Spearman $\rho$ & Kendall $\tau$ & slope & "
+             r"intercept \\", r"\midrule"]
+    for r in table.iter_rows(named=True):
+        cells = [_cell(r, k).replace("[", "$[").replace("]", "]$") for k in
+                 ("pearson", "spearman", "kendall")]
+        lines.append(f"{r['metric'].replace('_', ' ')} & {r['pairs']} & {' & '.join(cells)} & "
+                     f"{r['slope']:.3g} & {r['intercept']:.3g} \\\\")
+    return "\n".join([*lines, r"\bottomrule", r"\end{tabular}", ""])
+
+
+def civ_figure(pairs: pl.DataFrame, table: pl.DataFrame, stem: Path) -> list[Path]:
+    """A scatter of each metric against the true gain, with the fitted line and, for the
+    metrics in return units, the ideal line; written as ``stem``.png and ``stem``.pdf."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = {r["metric"]: r for r in table.iter_rows(named=True)}
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.8), squeeze=False)
+    gain = pairs["true_gain"].to_numpy()
+    span = np.linspace(gain.min(), gain.max(), 2) if len(gain) else np.zeros(2)
+    for ax, (metric, row) in zip(axes[0], rows.items(), strict=True):
+        ax.scatter(gain, pairs[metric].to_numpy(), s=10, alpha=0.6)
+        if np.isfinite(row["slope"]):
+            ax.plot(span, row["slope"] * span + row["intercept"], color="C1",
+                    label=f"fit (r = {row['pearson']:.2f})")
+        if metric in RETURN_UNITS:
+            ax.plot(span, span, color="k", ls="--", lw=1, label="ideal (estimate = gain)")
+        ax.set(xlabel="true counterfactual gain (return)", ylabel=LABELS[metric])
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    for path in paths:
+        fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return paths
+
+
+def write_civ_report(pairs: pl.DataFrame, out_stem: Path, reps: int = 2000) -> pl.DataFrame:
+    """Table (md, csv, tex) and figure (png, pdf) next to ``out_stem``; returns the table."""
+    table = civ_table(pairs, reps)
+    out_stem.with_suffix(".md").write_text(civ_markdown(table))
+    table.write_csv(out_stem.with_suffix(".csv"))
+    out_stem.with_suffix(".tex").write_text(civ_latex(table))
+    civ_figure(pairs, table, out_stem)
+    return table
