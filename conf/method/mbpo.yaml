@@ -35,6 +35,7 @@ method:
   gate_batch: 64
   gate_samples: 4
   gate_hidden: 64
+  counterfactual_batch: 64   # real rows per SAC update whose z is re-pooled from a re-drawn selection
   grad_clip: 100.0
   price_mode: adaptive
   price_value: 0.0

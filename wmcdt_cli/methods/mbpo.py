@@ -63,6 +63,7 @@ class MbpoParams:
     gate_batch: int = 64
     gate_samples: int = 4  # K choices per state (leave-one-out baseline)
     gate_hidden: int = 64
+    counterfactual_batch: int = 64  # real rows per SAC update with a re-drawn selection
     grad_clip: float = 100.0
     price_mode: str = "adaptive"
     price_value: float = 0.0

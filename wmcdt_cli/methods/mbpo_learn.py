@@ -222,8 +222,31 @@ class MbpoLearner:
         model = self.imagined.sample(self.rng, p.batch_size - n_real)
         return {k: torch.cat([real[k], model[k]]) for k in real}
 
+    def _counterfactual(self) -> dict[str, Tensor]:
+        """Real transitions whose z_t is re-pooled from another selection of the same tokens,
+        drawn as the current gate samples (``counterfactual_batch`` of them).
+
+        What arrives does not change the world: given (o_t, a_t), r_t and o_{t+1} are the same
+        whatever was sent, so the real targets are unbiased for Q(z(b'), a_t) too. Without
+        these rows the critics never see the sparse sets the gate asks about and extrapolate
+        there (measured: the gate fell to < 1 token per slot at α = 0).
+        """
+        agent, enc = self.agent, self.model.encoder
+        real = self.real.sample(self.rng, self.p.counterfactual_batch)
+        with torch.no_grad():
+            full = enc.tokens(enc.codebook[real.pop("codes")])
+            probs = torch.sigmoid(self.model.gate(full)).numpy()
+        mask = torch.from_numpy(np.stack([sample_selection(q, agent.fixed, agent.context.budget,
+                                                           self.rng)[1] for q in probs])
+                                .astype(np.float32))
+        real["z"] = pooled_embedding(full * mask.unsqueeze(-1), mask)
+        return real
+
     def _sac(self) -> dict[str, float]:
         m, b, p = self.model, self._batch(), self.p
+        if p.counterfactual_batch and self.agent.selector.learned:
+            extra = self._counterfactual()
+            b = {k: torch.cat([b[k], extra[k]]) for k in b}
         temperature = float(m.log_temperature.detach().exp())
         scale = float(self.agent.context.budget) or 1.0
         price = float(m.alpha) * scale  # α per budget-normalised bit

@@ -1,0 +1,153 @@
+"""`wmcdt civ-corr`: the true-gain estimator on a world whose answer is known by construction,
+the reduction of /civ logs, and the command end to end on a tiny trained run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import polars as pl
+import pytest
+from test_cli import assert_one_line_error
+from test_train import RUN, TINY, invoke, trained  # noqa: F401  (the module fixture)
+
+from wmcdt_cli.analysis.civ import civ_table, load_civ
+from wmcdt_cli.channel import make_channel
+from wmcdt_cli.civ_corr import closed_loop_return, true_gains
+from wmcdt_cli.methods.base import Packet
+from wmcdt_cli.runlog import read_topics
+from wmcdt_cli.world import UAVWorldEnv, WorldParams, world_params_from_dict
+
+
+class KnownAgent:
+    """Sends tokens 0 and 1; flies forward if token 0 arrived, backward otherwise; never
+    reads token 1. So dropping token 0 at slot t changes the return, dropping token 1 cannot."""
+
+    def lengths(self, codes):
+        return np.full(32, 8)
+
+    def reset(self, info, seed):
+        return {}
+
+    def packet(self, state, obs):
+        mask = np.zeros(32, np.int8)
+        mask[:2] = 1
+        return state, Packet(mask, np.zeros(32, np.int64), 16)
+
+    def act(self, state, obs, info, reception=None):
+        forward = reception is not None and reception.received[0] == 1
+        return state, np.array([1.0 if forward else -1.0, 0.0, 0.0], np.float32), {}
+
+
+def _env(channel: str) -> UAVWorldEnv:
+    world = world_params_from_dict({"n_obstacles": 0, "goal_distance_m": 60.0})
+    return UAVWorldEnv(world, channel=make_channel({"name": channel}, world))
+
+
+def test_the_true_gain_is_zero_for_an_ignored_token_and_not_for_a_used_one():
+    env, agent = _env("ideal"), KnownAgent()
+    obs, info = env.reset(seed=3)
+    _, packet = agent.packet({}, obs)
+    before = env.snapshot()
+    mean, se, gains = true_gains(env, agent, {}, obs, info, packet.mask, packet.codes,
+                                 np.array([0, 1]), horizon=6, gamma=0.9, replicates=3, seed=0)
+    assert gains.shape == (3, 2)
+    assert np.all(gains[:, 1] == 0.0) and se[1] == 0.0  # token 1 provably cannot matter
+    # token 0 decides the first slot's direction (forward or back along a random heading):
+    # the rest of the flight is the same, displaced, so the return differs
+    assert abs(mean[0]) > 0.5 and np.allclose(gains[:, 0], gains[0, 0])
+    after = env.snapshot()  # the fork leaves the world where it was
+    assert after.body == before.body and after.slot == before.slot
+
+
+def test_closed_loop_return_matches_playing_the_slots_by_hand():
+    env, agent = _env("ideal"), KnownAgent()
+    obs, info = env.reset(seed=5)
+    snap = env.snapshot()
+    mask = np.zeros(32, np.int8)
+    mask[:2] = 1
+    got = closed_loop_return(env, agent, {}, obs, info, mask, np.zeros(32, np.int64),
+                             np.full(32, 8), horizon=4, gamma=0.5)
+    env.restore(snap)
+    expected, discount = 0.0, 1.0
+    for _ in range(4):
+        _, reward, terminated, truncated, _ = env.step(np.array([1.0, 0.0, 0.0], np.float32))
+        expected += discount * reward
+        discount *= 0.5
+        if terminated or truncated:
+            break
+    assert got == pytest.approx(expected)
+
+
+def test_replicates_see_different_channel_futures_but_both_arms_the_same():
+    env = _env("fixed_per")
+    obs, info = env.reset(seed=1)
+    snap = env.snapshot()
+    mask, codes = np.ones(32, np.int8), np.zeros(32, np.int64)
+    draws = []
+    for seed in (11, 11, 12):
+        env.restore(snap)
+        env.reseed_channel(seed)
+        draws.append([env.transmit(mask, codes, 256).received.sum() for _ in range(40)])
+    assert draws[0] == draws[1] and draws[0] != draws[2]
+
+
+def test_civ_table_on_pairs_with_known_correlations():
+    gain = np.linspace(-1.0, 2.0, 30)
+    pairs = pl.DataFrame({"true_gain": gain, "civ": gain, "myopic_voi": -3.0 * gain + 1.0,
+                          "saliency": gain**3, "confidence": np.full(30, 0.5)})
+    table = {r["metric"]: r for r in civ_table(pairs, reps=200).iter_rows(named=True)}
+    assert table["civ"]["pearson"] == pytest.approx(1.0)
+    assert (table["civ"]["slope"], table["civ"]["intercept"]) == pytest.approx((1.0, 0.0),
+                                                                               abs=1e-9)
+    assert table["myopic_voi"]["spearman"] == pytest.approx(-1.0)
+    assert table["myopic_voi"]["slope"] == pytest.approx(-3.0)
+    assert table["saliency"]["kendall"] == pytest.approx(1.0)  # monotone, not linear
+    assert table["saliency"]["pearson"] < 1.0
+    assert math.isnan(table["confidence"]["pearson"])  # a constant score says nothing
+    assert table["civ"]["pearson_low"] <= 1.0 <= table["civ"]["pearson_high"] + 1e-12
+
+
+def test_a_truncated_civ_log_is_named_and_skipped(tmp_path):
+    from wmcdt_cli.runlog import McapSink, RunLog
+
+    path = tmp_path / "civ-corr.mcap"
+    log = RunLog([McapSink(path, {})])
+    for i in range(50):
+        log.write("/civ", {"sample": i, "token": 0, "civ": 0.1, "true_gain": 0.2})
+    log.close()
+    path.write_bytes(path.read_bytes()[:-200])
+    pairs, problems = load_civ([path])
+    assert pairs.height == 0 and len(problems) == 1 and str(path) in problems[0]
+
+
+# ------------------------------------------------------------------------ the command
+def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
+    runner, root, _ = trained
+    args = ["civ-corr", "--states", "2", "--replicates", "2", *TINY, "civ.horizon_slots=4",
+            "civ.sample_prob=1.0"]
+    result = invoke(runner, *args)
+    assert result.exit_code == 0, result.output
+    run = root / RUN
+    log = read_topics(run / "civ-corr.mcap", ["/civ"])
+    assert log.complete and log.records["/civ"]
+    record = log.records["/civ"][0]
+    for key in ("civ", "myopic_voi", "saliency", "confidence", "true_gain", "true_gain_se",
+                "token", "set_size", "episode", "t"):
+        assert key in record, key
+    assert {r["sample"] for r in log.records["/civ"]} == {0, 1}
+    for suffix in (".md", ".csv", ".tex", ".png", ".pdf"):
+        assert (run / f"civ-corr{suffix}").stat().st_size > 0, suffix
+    assert "Pearson" in result.output
+    again = invoke(runner, *args)
+    assert_one_line_error(again, "civ-corr.mcap exists", "--force")
+
+
+def test_civ_corr_refuses_other_methods_and_untrained_runs(runner, runs_root):
+    assert_one_line_error(invoke(runner, "civ-corr", "method=ac", "world=easy"), "method=wmcdt")
+    assert_one_line_error(invoke(runner, "civ-corr", *TINY), "no trained WM-CDT")
+    assert_one_line_error(invoke(runner, "civ-corr", "--states", "0", *TINY), "--states 0")
+
+
+def test_world_params_default_is_what_the_fixture_world_extends():
+    assert WorldParams().max_slots >= 6  # the known-answer rollouts fit in an episode
