@@ -177,3 +177,50 @@ def test_conflicting_extra_fields_do_not_break_loading(tmp_path):
     episodes, problems = load_episodes([first, second])
     assert problems == [] and episodes.height == 2 and "info" not in episodes.columns
     assert episodes.schema["discounted_return"] == pl.Float64
+
+
+def test_convergence_curve_and_first_crossing_by_hand(tmp_path):
+    from wmcdt_cli.analysis.convergence import curve_points, curves, steps_to_level
+
+    # two seeds, evaluations after ~0, ~100 and ~200 env steps (each seed its own counts)
+    rows = []
+    for seed, steps, returns in ((0, (0, 103, 201), (0.0, 2.0, 4.0)),
+                                 (1, (0, 99, 205), (1.0, 1.0, 6.0))):
+        for s, r in zip(steps, returns, strict=True):
+            rows += [episode(seed, True, r, 1000.0, env_steps=s, selector="civ"),
+                     episode(seed, False, r, 1000.0, env_steps=s, selector="civ")]
+    path = write_log(tmp_path / "wmcdt-civ/budget=96/seed=0/train-part=000.mcap", rows)
+    frame, _ = load_episodes([path])
+    points = curve_points(frame)
+    assert points.height == 6 and sorted(points["point"].unique().to_list()) == [1, 2, 3]
+    curve = curves(points, reps=200).sort("env_steps")
+    # η = 1000 · R / C per seed, then the mean over seeds; x = the seeds' mean env steps
+    assert curve["env_steps"].to_list() == [0, 101, 203]
+    assert curve["eta_mean"].to_list() == pytest.approx([0.5, 1.5, 5.0])
+    assert curve["success"].to_list() == pytest.approx([0.5, 0.5, 0.5])
+    table = steps_to_level(curve, 1.0)
+    assert table["env_steps"].to_list() == [101]
+    assert steps_to_level(curve, 9.0)["env_steps"].to_list() == [None]
+
+
+def test_report_writes_the_convergence_and_civ_parts_or_says_why_not(tmp_path):
+    from wmcdt_cli.runlog import RunLog
+
+    console = Console(record=True, width=200)
+    final = write_log(tmp_path / "runs/a/eval-budget=96.mcap", [episode(0, True, 5.0, 500.0)])
+    result = write_report([final], tmp_path / "out", console)
+    text = console.export_text()
+    assert "conv: skipped" in text and "civ: skipped" in text
+    assert not (tmp_path / "out/conv.png").exists()
+    write_log(tmp_path / "runs/a/train-part=000.mcap",
+              [episode(0, True, 5.0, 500.0, env_steps=s) for s in (0, 100)])
+    log = RunLog([McapSink(tmp_path / "runs/a/civ-corr.mcap", {})])
+    for i in range(6):
+        log.write("/civ", {"sample": i, "token": i, "civ": 0.1 * i, "myopic_voi": 0.0,
+                           "saliency": float(i % 2), "confidence": 0.5, "true_gain": 0.2 * i})
+    log.close()
+    result = write_report([tmp_path / "runs"], tmp_path / "out", Console(width=200))
+    for name in ("conv.md", "conv.csv", "conv.png", "conv.pdf", "civ.md", "civ.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0, name
+        assert tmp_path / "out" / name in result.written
+    assert "Pearson" in (tmp_path / "out/civ.md").read_text()

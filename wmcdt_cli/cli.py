@@ -334,7 +334,7 @@ def report_command(
             raise UserError(f"{paths[0]} does not exist; run `wmcdt eval` first or pass a path")
         out_dir = out or Path(cfg.out_dir)
         check_writable(out_dir)
-        result = write_report(paths, out_dir, _wide_console())
+        result = write_report(paths, out_dir, _wide_console(), float(cfg.convergence_level))
     except UserError as exc:
         fail(str(exc))
     if result.summary.height == 0:

@@ -93,6 +93,7 @@ class ChannelMapSchema:
 class ReportSchema:
     runs_root: str = MISSING
     out_dir: str = MISSING
+    convergence_level: float = 1.0
 
 
 def register() -> None:

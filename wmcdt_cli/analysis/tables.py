@@ -130,11 +130,14 @@ def final_evaluations(episodes: pl.DataFrame) -> pl.DataFrame:
     return episodes.filter(~during_training)
 
 
-def write_report(paths: Iterable[Path], out_dir: Path, console: Console) -> ReportResult:
-    """Reduce every log under ``paths`` into ``out_dir``/report.md and report.csv.
+def write_report(paths: Iterable[Path], out_dir: Path, console: Console,
+                 convergence_level: float = 1.0) -> ReportResult:
+    """Reduce every log under ``paths`` into ``out_dir``: report.md and report.csv (final
+    evaluations), conv.* (periodic evaluations of training runs) and civ.* (``/civ`` logs).
 
     Damaged files do not stop the report: their problems are listed in report.md and
-    printed after the table, and whatever could be recovered from them is counted.
+    printed after the table, and whatever could be recovered from them is counted. A part
+    whose logs are missing is skipped with one line saying which runs would make it.
     """
     paths = [Path(path) for path in paths]
     files = find_logs(paths)
@@ -148,10 +151,33 @@ def write_report(paths: Iterable[Path], out_dir: Path, console: Console) -> Repo
     markdown.write_text(_report_markdown(len(files), episodes.height, problems, summary))
     to_csv(summary, csv)
     print_rich(summary, console)
+    written = [markdown, csv, *_extra_parts(episodes, files, out_dir, convergence_level,
+                                            console)]
     for problem in problems:
         # Text, not markup: a path such as runs/[a]/x.mcap must print as it is.
         console.print(Text(f"problem: {problem}", style="yellow"))
-    return ReportResult(summary=summary, problems=problems, written=[markdown, csv], files=files)
+    return ReportResult(summary=summary, problems=problems, written=written, files=files)
+
+
+def _extra_parts(episodes: pl.DataFrame, files: list[Path], out_dir: Path, level: float,
+                 console: Console) -> list[Path]:
+    from wmcdt_cli.analysis.civ import load_civ, write_civ_report
+    from wmcdt_cli.analysis.convergence import write_convergence
+
+    written = write_convergence(episodes, out_dir, level)
+    if not written:
+        console.print("conv: skipped (no periodic evaluations; `wmcdt train` runs make it)")
+    civ_files = [f for f in files if f.name.startswith("civ-corr")]
+    pairs, civ_problems = load_civ(civ_files)
+    for problem in civ_problems:
+        console.print(Text(f"problem: {problem}", style="yellow"))
+    if pairs.height:
+        write_civ_report(pairs, out_dir / "civ")
+        written += [out_dir / f"civ{s}" for s in (".md", ".csv", ".tex", ".png", ".pdf")]
+    else:
+        console.print("civ: skipped (no /civ records; `wmcdt civ-corr` on a trained WM-CDT run "
+                      "makes them)")
+    return written
 
 
 def _report_markdown(files: int, episodes: int, problems: list[str], summary: pl.DataFrame) -> str:

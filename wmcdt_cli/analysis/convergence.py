@@ -1,0 +1,115 @@
+"""Convergence (paper Fig. conv): return per kbit against env steps, from the periodic
+evaluations that `wmcdt train` logs (``/episode`` with ``mode=eval`` in ``train-part=*.mcap``).
+
+Per seed and evaluation point: η = ratio of means over that point's episodes (paper eq. P1).
+Across seeds: the mean, the interquartile mean and a 95 % bootstrap interval over seeds, and
+the first env-step count at which the seed-mean curve reaches a given η level.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
+
+TRAINING_LOG = "train-part="
+KEYS = ("method", "selector", "budget")
+
+
+def curve_points(episodes: pl.DataFrame) -> pl.DataFrame:
+    """One row per (method, selector, budget, seed, evaluation): η, success, episodes, and
+    ``point``, the evaluation's index within its seed (1, 2, …)."""
+    periodic = episodes.filter(pl.col("file").str.contains(TRAINING_LOG, literal=True)
+                               & (pl.col("mode") == "eval"))
+    return (periodic.group_by([*KEYS, "seed", "env_steps"])
+            .agg(eta=1000.0 * pl.col("discounted_return").mean()
+                 / pl.col("discounted_bits").mean(),
+                 success=pl.col("success").mean(), episodes=pl.len())
+            .with_columns(pl.when(pl.col("eta").is_finite()).then(pl.col("eta")).otherwise(None),
+                          # the k-th evaluation of every seed is one curve point: evaluations
+                          # wait for an episode's end, so their env-step counts differ a little
+                          point=pl.col("env_steps").rank("dense").over([*KEYS, "seed"]))
+            .sort([*KEYS, "env_steps", "seed"]))
+
+
+def curves(points: pl.DataFrame, reps: int = 2000) -> pl.DataFrame:
+    """Across seeds per evaluation point (x: the seeds' mean env steps there): mean, IQM and
+    a bootstrap 95 % interval of η."""
+    rows = []
+    for key, group in points.group_by([*KEYS, "point"], maintain_order=True):
+        eta = group["eta"].drop_nulls().to_numpy()
+        if len(eta) == 0:
+            continue
+        _, low, high = stratified_bootstrap_ci([eta], np.mean, reps=reps)
+        rows.append(dict(zip(KEYS, key[:3], strict=True),
+                         env_steps=int(round(group["env_steps"].mean())), seeds=len(eta),
+                         eta_mean=float(eta.mean()), eta_iqm=iqm(eta), eta_low=low,
+                         eta_high=high, success=float(group["success"].mean())))
+    return pl.DataFrame(rows) if rows else pl.DataFrame()
+
+
+def steps_to_level(curve: pl.DataFrame, level: float) -> pl.DataFrame:
+    """The first env-step count at which each method's seed-mean η reaches ``level`` (null if
+    it never does within its logged evaluations)."""
+    rows = []
+    for key, group in curve.group_by(list(KEYS), maintain_order=True):
+        group = group.sort("env_steps")
+        reached = group.filter(pl.col("eta_mean") >= level)
+        rows.append(dict(zip(KEYS, key, strict=True), level=level,
+                         env_steps=reached["env_steps"][0] if reached.height else None,
+                         final_env_steps=int(group["env_steps"][-1]),
+                         final_eta=float(group["eta_mean"][-1])))
+    return pl.DataFrame(rows) if rows else pl.DataFrame()
+
+
+def convergence_markdown(table: pl.DataFrame) -> str:
+    head = ("| method | selector | budget | first env steps with η ≥ level | level | last "
+            "evaluation | η there |\n|---|---|---:|---:|---:|---:|---:|\n")
+    return head + "".join(
+        f"| {r['method']} | {r['selector']} | {r['budget']} | "
+        f"{'not reached' if r['env_steps'] is None else r['env_steps']} | {r['level']:g} | "
+        f"{r['final_env_steps']} | {r['final_eta']:.2f} |\n" for r in table.iter_rows(named=True))
+
+
+def convergence_figure(curve: pl.DataFrame, level: float, stem: Path) -> list[Path]:
+    """η (seed mean, bootstrap band) against env steps, one line per method and budget."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for key, group in curve.group_by(list(KEYS), maintain_order=True):
+        group = group.sort("env_steps")
+        x = group["env_steps"].to_numpy()
+        label = f"{key[0]} ({key[1]}, {key[2]} bit/slot)"
+        line, = ax.plot(x, group["eta_mean"].to_numpy(), marker="o", ms=3, label=label)
+        ax.fill_between(x, group["eta_low"].to_numpy(), group["eta_high"].to_numpy(),
+                        color=line.get_color(), alpha=0.15)
+    if math.isfinite(level):
+        ax.axhline(level, color="k", ls=":", lw=1, label=f"level {level:g}")
+    ax.set(xlabel="env steps", ylabel="return per kbit (periodic evaluation)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    for path in paths:
+        fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return paths
+
+
+def write_convergence(episodes: pl.DataFrame, out_dir: Path, level: float) -> list[Path]:
+    """conv.{md,csv,png,pdf} in ``out_dir``; nothing (and no files) without periodic evals."""
+    points = curve_points(episodes)
+    if points.height == 0:
+        return []
+    curve = curves(points)
+    table = steps_to_level(curve, level)
+    (out_dir / "conv.md").write_text(convergence_markdown(table))
+    curve.write_csv(out_dir / "conv.csv")
+    return [out_dir / "conv.md", out_dir / "conv.csv",
+            *convergence_figure(curve, level, out_dir / "conv")]
