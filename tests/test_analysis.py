@@ -224,3 +224,29 @@ def test_report_writes_the_convergence_and_civ_parts_or_says_why_not(tmp_path):
         assert (tmp_path / "out" / name).stat().st_size > 0, name
         assert tmp_path / "out" / name in result.written
     assert "Pearson" in (tmp_path / "out/civ.md").read_text()
+
+
+def test_claims_table_and_budget_figures_by_hand(tmp_path):
+    from wmcdt_cli.analysis.comparisons import budget_figures, claims_table, relative_gain
+
+    point, low, high = relative_gain(np.array([3.0, 3.0]), np.array([2.0, 2.0]), reps=100)
+    assert (point, low, high) == pytest.approx((50.0, 50.0, 50.0))
+    rows = []
+    for budget in (64, 96):
+        for seed, (r_ours, r_theirs) in enumerate(((30.0, 20.0), (20.0, 20.0))):
+            rows += [episode(seed, True, r_ours, 1000.0, budget=budget, selector="civ"),
+                     episode(seed, seed == 0, r_theirs, 1000.0, budget=budget, method="ppo",
+                             selector="policy"),
+                     # another selector of WM-CDT is not its own row
+                     episode(seed, False, 1.0, 1000.0, budget=budget, selector="random")]
+    frame, _ = load_episodes([write_log(tmp_path / "eval.mcap", rows)])
+    table = claims_table(frame, reps=200)
+    assert table["baseline"].to_list() == ["ppo", "ppo"]
+    row = table.row(0, named=True)
+    # η per seed: ours 30, 20 (mean 25); ppo 20, 20 → +25 %; success 1 vs 0.5 → +100 %
+    assert row["eta_gain"] == pytest.approx(25.0) and row["success_gain"] == pytest.approx(100.0)
+    assert row["p_eta"] == pytest.approx(0.75) and row["paper_eta_gain"] == 33.7
+    written = budget_figures(frame, tmp_path)
+    assert {p.name for p in written} == {"return.png", "return.pdf", "success.png",
+                                         "success.pdf"}
+    assert budget_figures(frame.filter(pl.col("budget") == 96), tmp_path) == []

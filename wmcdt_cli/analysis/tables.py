@@ -162,11 +162,26 @@ def write_report(paths: Iterable[Path], out_dir: Path, console: Console,
 def _extra_parts(episodes: pl.DataFrame, files: list[Path], out_dir: Path, level: float,
                  console: Console) -> list[Path]:
     from wmcdt_cli.analysis.civ import load_civ, write_civ_report
+    from wmcdt_cli.analysis.comparisons import budget_figures, claims_markdown, claims_table
     from wmcdt_cli.analysis.convergence import write_convergence
 
     written = write_convergence(episodes, out_dir, level)
     if not written:
         console.print("conv: skipped (no periodic evaluations; `wmcdt train` runs make it)")
+    final = final_evaluations(episodes).filter(pl.col("mode") == "eval")
+    claims = claims_table(final)
+    if claims.height:
+        (out_dir / "claims.md").write_text(claims_markdown(claims))
+        claims.write_csv(out_dir / "claims.csv")
+        written += [out_dir / "claims.md", out_dir / "claims.csv"]
+    else:
+        console.print("claims: skipped (needs final evaluations of wmcdt and of a baseline at "
+                      "one budget: `wmcdt eval method=ppo ...`)")
+    figures = budget_figures(final, out_dir)
+    if not figures:
+        console.print("return/success vs budget: skipped (needs final evaluations at two or "
+                      "more budgets, e.g. `wmcdt eval -m budget=64,96,128,160,192 ...`)")
+    written += figures
     civ_files = [f for f in files if f.name.startswith("civ-corr")]
     pairs, civ_problems = load_civ(civ_files)
     for problem in civ_problems:

@@ -1,0 +1,130 @@
+"""WM-CDT against the baselines: the paper's claimed gains next to the measured ones (paper
+Sec. V-C), and return per kbit and success against the bit budget (Figs. return, success).
+
+Inputs are the final evaluations (``wmcdt eval`` logs). Each method is taken with its own
+selector (WM-CDT with ``civ``, the baselines with ``policy``). Per seed, η is the ratio of
+means over the seed's episodes; a relative gain is mean_seeds(η_WM-CDT) / mean_seeds(η_B) − 1
+with a bootstrap 95 % interval that resamples each method's seeds independently, and
+P(WM-CDT > B) is the probability of improvement over seeds (rliable).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from wmcdt_cli.analysis.robust import probability_of_improvement
+from wmcdt_cli.analysis.stats import return_per_kbit
+
+REFERENCE = "wmcdt"
+OWN_SELECTOR = {"wmcdt": "civ"}  # every other trained method: "policy"
+# baseline → (return-per-kbit gain %, success gain %), "up to" over budgets (paper abstract)
+PAPER = {"ac_rrl": (17.3, 9.6), "mbpo": (55.4, 26.3), "ac": (30.7, 16.1), "ppo": (33.7, 18.0)}
+
+
+def per_seed(final: pl.DataFrame) -> pl.DataFrame:
+    """(method, selector, budget, seed) → η and success over that seed's episodes."""
+    rows = []
+    for key, group in final.group_by(["method", "selector", "budget", "seed"],
+                                     maintain_order=True):
+        rows.append(dict(zip(("method", "selector", "budget", "seed"), key, strict=True),
+                         eta=return_per_kbit(group["discounted_return"].to_numpy(),
+                                             group["discounted_bits"].to_numpy()),
+                         success=float(group["success"].cast(pl.Float64).mean())))
+    return pl.DataFrame(rows) if rows else pl.DataFrame()
+
+
+def _own(seeds: pl.DataFrame, method: str, budget: int) -> pl.DataFrame:
+    selector = OWN_SELECTOR.get(method, "policy")
+    return seeds.filter((pl.col("method") == method) & (pl.col("selector") == selector)
+                        & (pl.col("budget") == budget))
+
+
+def relative_gain(ours: np.ndarray, theirs: np.ndarray, reps: int = 2000,
+                  seed: int = 0) -> tuple[float, float, float]:
+    """(point, low, high) of mean(ours) / mean(theirs) − 1, in %, seeds resampled per side."""
+    rng = np.random.default_rng(seed)
+    point = 100.0 * (ours.mean() / theirs.mean() - 1.0)
+    a = ours[rng.integers(0, len(ours), (reps, len(ours)))].mean(1)
+    b = theirs[rng.integers(0, len(theirs), (reps, len(theirs)))].mean(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = 100.0 * (a / b - 1.0)
+    ratios = ratios[np.isfinite(ratios)]
+    if len(ratios) == 0:
+        return float(point), float("nan"), float("nan")
+    low, high = np.quantile(ratios, [0.025, 0.975])
+    return float(point), float(low), float(high)
+
+
+def claims_table(final: pl.DataFrame, reps: int = 2000) -> pl.DataFrame:
+    """One row per (baseline, budget) where both WM-CDT and the baseline were evaluated."""
+    seeds, rows = per_seed(final), []
+    if seeds.height == 0:
+        return pl.DataFrame()
+    for budget in sorted(seeds["budget"].unique().to_list()):
+        ours = _own(seeds, REFERENCE, budget)
+        for baseline, (eta_claim, success_claim) in PAPER.items():
+            theirs = _own(seeds, baseline, budget)
+            if ours.height == 0 or theirs.height == 0:
+                continue
+            row = {"baseline": baseline, "budget": budget, "seeds": f"{ours.height}/"
+                   f"{theirs.height}", "paper_eta_gain": eta_claim,
+                   "paper_success_gain": success_claim}
+            for name in ("eta", "success"):
+                a, b = ours[name].to_numpy(), theirs[name].to_numpy()
+                point, low, high = relative_gain(a, b, reps)
+                row.update({f"{name}_gain": point, f"{name}_low": low, f"{name}_high": high,
+                            f"p_{name}": probability_of_improvement(a, b)})
+            rows.append(row)
+    return pl.DataFrame(rows) if rows else pl.DataFrame()
+
+
+def claims_markdown(table: pl.DataFrame) -> str:
+    head = ("| baseline | budget | seeds (WM-CDT/B) | η gain: paper | η gain: measured [95 % CI] "
+            "| P(WM-CDT > B), η | success gain: paper | success gain: measured [95 % CI] | "
+            "P(WM-CDT > B), success |\n|---|---:|---:|---:|---|---:|---:|---|---:|\n")
+    return head + "".join(
+        f"| {r['baseline']} | {r['budget']} | {r['seeds']} | +{r['paper_eta_gain']:.1f} % | "
+        f"{r['eta_gain']:+.1f} % [{r['eta_low']:+.1f}, {r['eta_high']:+.1f}] | "
+        f"{r['p_eta']:.2f} | +{r['paper_success_gain']:.1f} % | {r['success_gain']:+.1f} % "
+        f"[{r['success_low']:+.1f}, {r['success_high']:+.1f}] | {r['p_success']:.2f} |\n"
+        for r in table.iter_rows(named=True))
+
+
+def budget_figures(final: pl.DataFrame, out_dir: Path) -> list[Path]:
+    """Figs. return and success: η and success rate against the budget, one line per method
+    with its own selector (seed mean, min–max over seeds as the band); needs ≥ 2 budgets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seeds = per_seed(final)
+    if seeds.height == 0:
+        return []
+    own = seeds.filter(pl.col("selector") == pl.col("method").replace_strict(
+        OWN_SELECTOR, default="policy"))
+    if own.height == 0 or own["budget"].n_unique() < 2:
+        return []
+    paths = []
+    for metric, label, name in (("eta", "return per kbit", "return"),
+                                ("success", "success rate", "success")):
+        fig, ax = plt.subplots(figsize=(5.6, 3.8))
+        for method, group in own.group_by("method", maintain_order=True):
+            agg = group.group_by("budget").agg(mean=pl.col(metric).mean(),
+                                               low=pl.col(metric).min(),
+                                               high=pl.col(metric).max()).sort("budget")
+            x = agg["budget"].to_numpy()
+            line, = ax.plot(x, agg["mean"].to_numpy(), marker="o", label=method[0])
+            ax.fill_between(x, agg["low"].to_numpy(), agg["high"].to_numpy(),
+                            color=line.get_color(), alpha=0.15)
+        ax.set(xlabel="bit budget U (bit/slot)", ylabel=label)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        for suffix in (".png", ".pdf"):
+            fig.savefig(out_dir / f"{name}{suffix}", dpi=150)
+            paths.append(out_dir / f"{name}{suffix}")
+        plt.close(fig)
+    return paths
