@@ -250,3 +250,22 @@ def test_claims_table_and_budget_figures_by_hand(tmp_path):
     assert {p.name for p in written} == {"return.png", "return.pdf", "success.png",
                                          "success.pdf"}
     assert budget_figures(frame.filter(pl.col("budget") == 96), tmp_path) == []
+
+
+def test_wmcdt_loss_curves_come_from_wmcdt_training_logs_only(tmp_path):
+    from wmcdt_cli.analysis.losses import loss_figure, wmcdt_training
+    from wmcdt_cli.runlog import RunLog
+
+    for method in ("wmcdt", "ppo"):
+        config = {"config": {"yaml": f"method:\n  name: {method}\n"}}
+        log = RunLog([McapSink(tmp_path / method / "seed=0/train-part=000.mcap", config)])
+        for step in range(0, 3000, 100):
+            log.write("/train", {"env_steps": step, "twin/kl": 1.0 + step, "twin/reward": 2.0})
+        log.close()
+    runs = wmcdt_training(find_logs([tmp_path]))
+    assert list(runs) == [tmp_path / "wmcdt" / "seed=0"] and len(runs[tmp_path / "wmcdt" /
+                                                                     "seed=0"]) == 30
+    written = loss_figure(runs, tmp_path / "conv2")
+    assert [p.name for p in written] == ["conv2.png", "conv2.pdf"]
+    assert all(p.stat().st_size > 0 for p in written)
+    assert loss_figure({}, tmp_path / "none") == []

@@ -164,10 +164,16 @@ def _extra_parts(episodes: pl.DataFrame, files: list[Path], out_dir: Path, level
     from wmcdt_cli.analysis.civ import load_civ, write_civ_report
     from wmcdt_cli.analysis.comparisons import budget_figures, claims_markdown, claims_table
     from wmcdt_cli.analysis.convergence import write_convergence
+    from wmcdt_cli.analysis.losses import loss_figure, wmcdt_training
 
     written = write_convergence(episodes, out_dir, level)
     if not written:
         console.print("conv: skipped (no periodic evaluations; `wmcdt train` runs make it)")
+    losses = loss_figure(wmcdt_training(files), out_dir / "conv2")
+    if not losses:
+        console.print("conv2: skipped (no /train records of a WM-CDT run; `wmcdt train` makes "
+                      "them)")
+    written += losses
     final = final_evaluations(episodes).filter(pl.col("mode") == "eval")
     claims = claims_table(final)
     if claims.height:
