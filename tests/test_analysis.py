@@ -258,6 +258,7 @@ def test_wmcdt_loss_curves_come_from_wmcdt_training_logs_only(tmp_path):
 
     for method in ("wmcdt", "ppo"):
         config = {"config": {"yaml": f"method:\n  name: {method}\n"}}
+        (tmp_path / method / "seed=0").mkdir(parents=True)
         log = RunLog([McapSink(tmp_path / method / "seed=0/train-part=000.mcap", config)])
         for step in range(0, 3000, 100):
             log.write("/train", {"env_steps": step, "twin/kl": 1.0 + step, "twin/reward": 2.0})
