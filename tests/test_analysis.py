@@ -270,3 +270,32 @@ def test_wmcdt_loss_curves_come_from_wmcdt_training_logs_only(tmp_path):
     assert [p.name for p in written] == ["conv2.png", "conv2.pdf"]
     assert all(p.stat().st_size > 0 for p in written)
     assert loss_figure({}, tmp_path / "none") == []
+
+
+def test_per_and_ablation_figures_group_by_the_stored_config(tmp_path):
+    from wmcdt_cli.analysis.sweeps import ablation_figures, per_figure, run_settings
+
+    def log(name: str, config: str, method: str, selector: str, ret: float) -> Path:
+        path = tmp_path / name / "eval-budget=96.mcap"
+        path.parent.mkdir(parents=True)
+        with McapSink(path, {"config": {"yaml": config}}) as sink:
+            for seed in (0, 1):
+                sink.write("/episode", episode(seed, True, ret, 1000.0, method=method,
+                                               selector=selector))
+        return path
+
+    files = [log(f"per{p}-{m}", f"channel:\n  name: fixed_per\n  per: {p}\nmethod:\n"
+                 f"  name: {m}\n", m, s, 10.0 - 10 * p)
+             for p in (0.0, 0.2) for m, s in (("wmcdt", "civ"), ("ppo", "policy"))]
+    files += [log(f"{v}-{h}", f"twin:\n  variant: {v}\nencoder:\n  variant: td\nmethod:\n"
+                  f"  name: wmcdt\n  horizon: {h}\n", "wmcdt", "civ", float(h))
+              for v in ("rssm", "deterministic") for h in (5, 10)]
+    frame, _ = load_episodes(files)
+    settings = run_settings(files)
+    assert settings.filter(pl.col("file") == str(files[0]))["per"].to_list() == ["0.0"]
+    assert [p.name for p in per_figure(frame, settings, tmp_path)] == ["per.png", "per.pdf"]
+    ablations = ablation_figures(frame, settings, tmp_path)
+    assert list(ablations) == ["dynamics"]  # one family varies; the others are skipped
+    assert all(p.stat().st_size > 0 for p in ablations["dynamics"])
+    only_one = frame.filter(pl.col("file").str.contains("per0.0"))
+    assert per_figure(only_one, settings, tmp_path / "x") == []

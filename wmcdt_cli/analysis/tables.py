@@ -159,6 +159,23 @@ def write_report(paths: Iterable[Path], out_dir: Path, console: Console,
     return ReportResult(summary=summary, problems=problems, written=written, files=files)
 
 
+def _sweep_parts(final: pl.DataFrame, files: list[Path], out_dir: Path,
+                 console: Console) -> list[Path]:
+    from wmcdt_cli.analysis.sweeps import ABLATIONS, ablation_figures, per_figure, run_settings
+
+    settings = run_settings(sorted({Path(f) for f in final["file"].to_list()}))
+    written = per_figure(final, settings, out_dir)
+    if not written:
+        console.print("per: skipped (needs evaluations with channel=fixed_per at two or more "
+                      "channel.per values)")
+    ablations = ablation_figures(final, settings, out_dir)
+    for name in ABLATIONS:
+        if name not in ablations:
+            console.print(f"ablation_{name}: skipped (needs WM-CDT runs of two or more "
+                          f"{ABLATIONS[name]} values)")
+    return written + [p for paths in ablations.values() for p in paths]
+
+
 def _extra_parts(episodes: pl.DataFrame, files: list[Path], out_dir: Path, level: float,
                  console: Console) -> list[Path]:
     from wmcdt_cli.analysis.civ import load_civ, write_civ_report
@@ -183,6 +200,7 @@ def _extra_parts(episodes: pl.DataFrame, files: list[Path], out_dir: Path, level
     else:
         console.print("claims: skipped (needs final evaluations of wmcdt and of a baseline at "
                       "one budget: `wmcdt eval method=ppo ...`)")
+    written += _sweep_parts(final, files, out_dir, console)
     figures = budget_figures(final, out_dir)
     if not figures:
         console.print("return/success vs budget: skipped (needs final evaluations at two or "
