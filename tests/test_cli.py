@@ -36,8 +36,7 @@ def test_help_lists_the_commands_of_this_release(runner):
     assert result.exit_code == 0
     commands = {line.split()[1] for line in result.output.splitlines()
                 if line.startswith("│ ") and len(line.split()) > 1}
-    assert {"eval", "report", "channel-map", "pretrain-encoder"} <= commands
-    assert "civ-corr" not in commands  # it arrives with its issue
+    assert {"eval", "train", "civ-corr", "report", "channel-map", "pretrain-encoder"} <= commands
 
 
 def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):

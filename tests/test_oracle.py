@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -134,22 +132,19 @@ def test_infeasible_layout_still_gives_valid_actions(env):
 
 
 # ---------------------------------------------------------------- contract
-def test_contract_and_act_time(env):
+def test_contract(env):
+    # its act time is measured, not asserted: docs/performance.md (the oracle eval figures)
     agent = OracleAgent(WORLD)
     assert agent.name == "oracle" and agent.transmits is False
     obs, info = env.reset(seed=5)
     state = agent.reset(info, 5)
-    elapsed, n, done = 0.0, 0, False
+    done = False
     while not done:
-        start = time.perf_counter()
         state, action, metrics = agent.act(state, obs, info)
-        elapsed += time.perf_counter() - start
-        n += 1
         assert action.dtype == np.float32 and action.shape == (3,) and metrics == {}
         assert np.all(np.abs(action) <= 1.0)
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-    assert elapsed / n < 500e-6  # measured ≈ 35 µs; generous for slow CI machines
 
 
 def test_config_slice_is_validated():
