@@ -299,3 +299,9 @@ def test_per_and_ablation_figures_group_by_the_stored_config(tmp_path):
     assert all(p.stat().st_size > 0 for p in ablations["dynamics"])
     only_one = frame.filter(pl.col("file").str.contains("per0.0"))
     assert per_figure(only_one, settings, tmp_path / "x") == []
+
+
+def test_a_gain_over_a_non_positive_baseline_is_undefined():
+    from wmcdt_cli.analysis.comparisons import relative_gain
+
+    assert all(math.isnan(v) for v in relative_gain(np.array([5.0]), np.array([-1.0, 1.0])))

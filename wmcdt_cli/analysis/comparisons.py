@@ -44,14 +44,17 @@ def _own(seeds: pl.DataFrame, method: str, budget: int) -> pl.DataFrame:
 
 def relative_gain(ours: np.ndarray, theirs: np.ndarray, reps: int = 2000,
                   seed: int = 0) -> tuple[float, float, float]:
-    """(point, low, high) of mean(ours) / mean(theirs) − 1, in %, seeds resampled per side."""
+    """(point, low, high) of mean(ours) / mean(theirs) − 1, in %, seeds resampled per side;
+    NaN when the baseline's mean is not positive (a ratio to it would flip or explode)."""
+    if theirs.mean() <= 0:
+        return float("nan"), float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     point = 100.0 * (ours.mean() / theirs.mean() - 1.0)
     a = ours[rng.integers(0, len(ours), (reps, len(ours)))].mean(1)
     b = theirs[rng.integers(0, len(theirs), (reps, len(theirs)))].mean(1)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = 100.0 * (a / b - 1.0)
-    ratios = ratios[np.isfinite(ratios)]
+    ratios = ratios[np.isfinite(ratios) & (b > 0)]
     if len(ratios) == 0:
         return float(point), float("nan"), float("nan")
     low, high = np.quantile(ratios, [0.025, 0.975])
@@ -81,15 +84,21 @@ def claims_table(final: pl.DataFrame, reps: int = 2000) -> pl.DataFrame:
     return pl.DataFrame(rows) if rows else pl.DataFrame()
 
 
+def _gain(row: dict, name: str) -> str:
+    if not np.isfinite(row[f"{name}_gain"]):
+        return "— (baseline mean ≤ 0)"
+    return (f"{row[f'{name}_gain']:+.1f} % [{row[f'{name}_low']:+.1f}, "
+            f"{row[f'{name}_high']:+.1f}]")
+
+
 def claims_markdown(table: pl.DataFrame) -> str:
     head = ("| baseline | budget | seeds (WM-CDT/B) | η gain: paper | η gain: measured [95 % CI] "
             "| P(WM-CDT > B), η | success gain: paper | success gain: measured [95 % CI] | "
             "P(WM-CDT > B), success |\n|---|---:|---:|---:|---|---:|---:|---|---:|\n")
     return head + "".join(
         f"| {r['baseline']} | {r['budget']} | {r['seeds']} | +{r['paper_eta_gain']:.1f} % | "
-        f"{r['eta_gain']:+.1f} % [{r['eta_low']:+.1f}, {r['eta_high']:+.1f}] | "
-        f"{r['p_eta']:.2f} | +{r['paper_success_gain']:.1f} % | {r['success_gain']:+.1f} % "
-        f"[{r['success_low']:+.1f}, {r['success_high']:+.1f}] | {r['p_success']:.2f} |\n"
+        f"{_gain(r, 'eta')} | {r['p_eta']:.2f} | +{r['paper_success_gain']:.1f} % | "
+        f"{_gain(r, 'success')} | {r['p_success']:.2f} |\n"
         for r in table.iter_rows(named=True))
 
 
