@@ -16,3 +16,10 @@ def runs_root(tmp_path, monkeypatch):
     root = tmp_path / "runs"
     monkeypatch.setenv("WMCDT_RUNS_ROOT", str(root))
     return root
+
+
+def pytest_collection_modifyitems(config, items):
+    """Slow tests first (a stable sort keeps the order otherwise). With two xdist workers fed
+    one test at a time (``--maxschedchunk 1``), the long learning runs then start at once and
+    overlap, and the short tests fill in around them instead of queueing behind them."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
