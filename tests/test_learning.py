@@ -3,8 +3,8 @@
 
 The acceptance bounds of docs/results.md: at 96 bits/slot on ``world=easy``, ``wmcdt train``
 for the stated env steps (stage 1 included, shared by the runs of this module) gives a
-controller that ``wmcdt eval`` measures at the stated success rate over 20 fixed eval
-episodes.
+controller that ``wmcdt eval`` measures at the stated success rate (AC-RRL: return per kbit)
+over 20 fixed eval episodes.
 """
 
 from __future__ import annotations
