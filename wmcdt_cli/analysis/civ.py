@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.analysis.robust import correlation_ci, fit_line, kendall_tau, pearson, spearman
 from wmcdt_cli.runlog import read_topics
 
@@ -85,10 +86,7 @@ def civ_latex(table: pl.DataFrame) -> str:
 def civ_figure(pairs: pl.DataFrame, table: pl.DataFrame, stem: Path) -> list[Path]:
     """A scatter of each metric against the true gain, with the fitted line and, for the
     metrics in return units, the ideal line; written as ``stem``.png and ``stem``.pdf."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     rows = {r["metric"]: r for r in table.iter_rows(named=True)}
     fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.8), squeeze=False)
@@ -104,11 +102,7 @@ def civ_figure(pairs: pl.DataFrame, table: pl.DataFrame, stem: Path) -> list[Pat
         ax.set(xlabel="true counterfactual gain (return)", ylabel=LABELS[metric])
         ax.legend(fontsize=8)
     fig.tight_layout()
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    for path in paths:
-        fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return paths
+    return save(fig, stem)
 
 
 def write_civ_report(pairs: pl.DataFrame, out_stem: Path, reps: int = 2000) -> pl.DataFrame:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.analysis.robust import probability_of_improvement
 from wmcdt_cli.analysis.stats import return_per_kbit
 
@@ -105,10 +106,7 @@ def claims_markdown(table: pl.DataFrame) -> str:
 def budget_figures(final: pl.DataFrame, out_dir: Path) -> list[Path]:
     """Figs. return and success: η and success rate against the budget, one line per method
     with its own selector (seed mean, min–max over seeds as the band); needs ≥ 2 budgets."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     seeds = per_seed(final)
     if seeds.height == 0:
@@ -132,8 +130,5 @@ def budget_figures(final: pl.DataFrame, out_dir: Path) -> list[Path]:
         ax.set(xlabel="bit budget U (bit/slot)", ylabel=label)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        for suffix in (".png", ".pdf"):
-            fig.savefig(out_dir / f"{name}{suffix}", dpi=150)
-            paths.append(out_dir / f"{name}{suffix}")
-        plt.close(fig)
+        paths += save(fig, out_dir / name)
     return paths

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
 
 TRAINING_LOG = "train-part="
@@ -77,10 +78,7 @@ def convergence_markdown(table: pl.DataFrame) -> str:
 
 def convergence_figure(curve: pl.DataFrame, level: float, stem: Path) -> list[Path]:
     """η (seed mean, bootstrap band) against env steps, one line per method and budget."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for key, group in curve.group_by(list(KEYS), maintain_order=True):
@@ -95,11 +93,7 @@ def convergence_figure(curve: pl.DataFrame, level: float, stem: Path) -> list[Pa
     ax.set(xlabel="env steps", ylabel="return per kbit (periodic evaluation)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    for path in paths:
-        fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return paths
+    return save(fig, stem)
 
 
 def write_convergence(episodes: pl.DataFrame, out_dir: Path, level: float) -> list[Path]:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.runlog import read_topics
 
 LOSSES = ("twin/decoder", "twin/reward", "twin/kl", "control/critic", "control/actor",
@@ -42,10 +43,7 @@ def _smooth(values: np.ndarray) -> np.ndarray:
 
 def loss_figure(runs: dict[Path, list[dict]], stem: Path) -> list[Path]:
     """One panel per loss term, one line per run, moving averages over ``SMOOTH`` records."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     keys = [k for k in LOSSES if any(k in r for records in runs.values() for r in records)]
     if not keys:
@@ -62,8 +60,4 @@ def loss_figure(runs: dict[Path, list[dict]], stem: Path) -> list[Path]:
         ax.set_xlabel("env steps (k)", fontsize=8)
     axes[0][0].legend(fontsize=6)
     fig.tight_layout()
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    for path in paths:
-        fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return paths
+    return save(fig, stem, dpi=130)

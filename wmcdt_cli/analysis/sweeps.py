@@ -11,6 +11,7 @@ import polars as pl
 import yaml
 
 from wmcdt_cli.analysis.comparisons import OWN_SELECTOR, per_seed
+from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.runlog import read_topics
 
 # column → path in the resolved config
@@ -57,10 +58,7 @@ def _seeds_with(final: pl.DataFrame, settings: pl.DataFrame, extra: list[str]) -
 
 def _line_figure(data: pl.DataFrame, x: str, line: str, xlabel: str, title: str,
                  stem: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(5.6, 3.8))
     for key, group in data.group_by(line, maintain_order=True):
@@ -69,11 +67,7 @@ def _line_figure(data: pl.DataFrame, x: str, line: str, xlabel: str, title: str,
     ax.set(xlabel=xlabel, ylabel="return per kbit", title=title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    for path in paths:
-        fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return paths
+    return save(fig, stem)
 
 
 def per_figure(final: pl.DataFrame, settings: pl.DataFrame, out_dir: Path) -> list[Path]:
