@@ -13,18 +13,15 @@ from rich.console import Console
 from wmcdt_cli.analysis import (
     find_logs,
     load_episodes,
-    mean_ci,
+    load_logs,
     return_per_kbit,
+    seed_interval,
     summarise,
     to_csv,
     to_markdown,
     write_report,
 )
 from wmcdt_cli.runlog import McapSink
-
-# t quantile t_{0.975, 1}. With one degree of freedom t is the Cauchy distribution, whose
-# quantile is tan(π (p - 1/2)), so this is checkable without scipy: tan(0.475 π).
-T_975_DF1 = math.tan(0.475 * math.pi)
 
 
 def episode(
@@ -69,11 +66,14 @@ def hand_logs(tmp_path) -> Path:
 
 
 def test_stats_primitives():
-    assert mean_ci([2.0]) == (2.0, pytest.approx(math.nan, nan_ok=True))
-    assert all(math.isnan(v) for v in mean_ci([]))
-    # n = 3, mean 2, s = 1, half-width t_{0.975,2} · 1/√3 with t_{0.975,2} = 4.302652729...
-    mean, half = mean_ci(np.array([1.0, 2.0, 3.0]))
-    assert mean == 2.0 and half == pytest.approx(4.302652729911275 / math.sqrt(3))
+    assert seed_interval([2.0])[0] == 2.0 and math.isnan(seed_interval([2.0])[1])
+    assert all(math.isnan(v) for v in seed_interval([]))
+    # Two seeds a < b: a bootstrap resample's mean is a, (a+b)/2 or b with probabilities
+    # 1/4, 1/2, 1/4, so the 2.5 % and 97.5 % quantiles are a and b; IQM of two = their mean.
+    assert seed_interval([0.6, 1.5]) == pytest.approx((1.05, 0.6, 1.5, 1.05))
+    # IQM of 8 values drops int(0.25·8) = 2 from each end: mean of 3, 4, 5, 6 = 4.5
+    mean, low, high, middle = seed_interval([100.0, 1, 2, 3, 4, 5, 6, 7])
+    assert middle == pytest.approx(4.5) and mean == pytest.approx(16.0) and low < mean < high
     assert return_per_kbit([1.0, 0.5], [2000.0, 500.0]) == pytest.approx(0.6)
     assert math.isnan(return_per_kbit([1.0], [0.0]))
 
@@ -85,34 +85,31 @@ def test_summary_matches_hand_arithmetic(hand_logs):
     assert summary["budget"].to_list() == [32, 96]  # sorted by mode, method, budget
     row = summary.filter(pl.col("budget") == 96).row(0, named=True)
     assert (row["episodes"], row["seeds"]) == (4, 2)
-    # Success per seed 1/2 and 2/2: mean 0.75, s = √((0.25² + 0.25²) / 1) = 0.25·√2,
-    # half-width t · s / √2 = t · 0.25.
-    assert row["success_rate"] == pytest.approx(0.75)
-    assert row["success_ci"] == pytest.approx(T_975_DF1 * 0.25)
+    # Success per seed 1/2 and 2/2: mean 0.75, interval [0.5, 1.0] (two seeds: their range)
+    assert (row["success_rate"], row["success_low"], row["success_high"],
+            row["success_iqm"]) == pytest.approx((0.75, 0.5, 1.0, 0.75))
     assert row["collision_rate"] == pytest.approx(0.25)
-    # Discounted return per seed 0.75 and 1.5: mean 1.125, s = 0.375·√2, hw = t · 0.375.
-    assert row["discounted_return"] == pytest.approx(1.125)
-    assert row["discounted_return_ci"] == pytest.approx(T_975_DF1 * 0.375)
+    # Discounted return per seed 0.75 and 1.5: mean 1.125.
+    assert (row["discounted_return"], row["discounted_return_low"],
+            row["discounted_return_high"]) == pytest.approx((1.125, 0.75, 1.5))
     # kbit per seed (2 + 0.5)/2 = 1.25 and 1.0: mean 1.125.
     assert row["kbit_per_episode"] == pytest.approx(1.125)
-    # Return per kbit per seed 0.75/1.25 = 0.6 and 1.5/1.0 = 1.5: mean 1.05, s = 0.45·√2,
-    # hw = t · 0.45.
-    assert row["return_per_kbit"] == pytest.approx(1.05)
-    assert row["return_per_kbit_ci"] == pytest.approx(T_975_DF1 * 0.45)
+    # Return per kbit per seed 0.75/1.25 = 0.6 and 1.5/1.0 = 1.5: mean 1.05.
+    assert (row["return_per_kbit"], row["return_per_kbit_low"], row["return_per_kbit_high"],
+            row["return_per_kbit_iqm"]) == pytest.approx((1.05, 0.6, 1.5, 1.05))
     single = summary.filter(pl.col("budget") == 32).row(0, named=True)
     assert single["return_per_kbit"] == pytest.approx(0.75)  # 3.0 / 4 kbit
-    assert math.isnan(single["return_per_kbit_ci"]) and math.isnan(single["success_ci"])
+    assert math.isnan(single["return_per_kbit_low"]) and math.isnan(single["success_high"])
 
 
-def test_markdown_formats_rates_ci_and_significant_digits(hand_logs):
+def test_markdown_formats_rates_intervals_and_significant_digits(hand_logs):
     markdown = to_markdown(summarise(load_episodes(find_logs([hand_logs]))[0]))
     lines = markdown.splitlines()
     assert lines[1].startswith("| --- | --- | ---: |")  # method, selector, budget
     budget_32, budget_96 = lines[2], lines[3]
-    assert "| 100.0 | 0.0 | 3.00 | 4.00 | 0.750 |" in budget_32  # one seed: no "±"
-    expected_success = f"{75.0:.1f} ± {100 * T_975_DF1 * 0.25:.1f}"  # 75.0 ± 317.7
-    assert f"| {expected_success} | 25.0 |" in budget_96
-    assert f"| 1.05 ± {T_975_DF1 * 0.45:.2f} |" in budget_96  # 3 significant digits
+    assert "| 100.0 | 100.0 | 0.0 | 3.00 | 4.00 | 0.750 | 0.750 |" in budget_32  # one seed
+    assert "| 75.0 [50.0, 100.0] | 75.0 | 25.0 |" in budget_96
+    assert "| 1.05 [0.60, 1.50] | 1.05 |" in budget_96  # 3 significant digits
 
 
 def test_no_bits_shows_a_dash_never_nan_or_inf(tmp_path):
@@ -122,10 +119,10 @@ def test_no_bits_shows_a_dash_never_nan_or_inf(tmp_path):
     summary = summarise(load_episodes([log])[0])
     assert math.isnan(summary["return_per_kbit"][0])
     markdown = to_markdown(summary)
-    assert markdown.splitlines()[2].endswith("| 0.00 | — |")
+    assert markdown.splitlines()[2].endswith("| 0.00 | — | — |")
     assert "nan" not in markdown.lower() and "inf" not in markdown.lower()
     to_csv(summary, tmp_path / "summary.csv")
-    assert (tmp_path / "summary.csv").read_text().splitlines()[1].endswith("0.0,,")
+    assert (tmp_path / "summary.csv").read_text().splitlines()[1].endswith("0.0,,,,")
 
 
 def test_seeds_without_bits_are_left_out_of_return_per_kbit(tmp_path):
@@ -133,7 +130,8 @@ def test_seeds_without_bits_are_left_out_of_return_per_kbit(tmp_path):
         tmp_path / "mixed.mcap", [episode(0, True, 1.0, 0.0), episode(1, True, 1.0, 500.0)]
     )
     row = summarise(load_episodes([log])[0]).row(0, named=True)
-    assert row["return_per_kbit"] == pytest.approx(2.0) and math.isnan(row["return_per_kbit_ci"])
+    assert row["return_per_kbit"] == pytest.approx(2.0)
+    assert math.isnan(row["return_per_kbit_low"])
 
 
 def test_damaged_file_is_reported_and_the_rest_reduced(hand_logs, tmp_path):
@@ -152,13 +150,14 @@ def test_damaged_file_is_reported_and_the_rest_reduced(hand_logs, tmp_path):
     ]
     assert len(result.problems) == 2
     assert any("broken.mcap: not an MCAP file" in p for p in result.problems)
-    assert any("cut.mcap: truncated after 2 complete episodes" in p for p in result.problems)
+    assert any("cut.mcap: truncated after 2 complete episodes" in p and "skipped" in p
+               for p in result.problems)
     row = result.summary.filter(pl.col("budget") == 96).row(0, named=True)
-    assert row["episodes"] == 6 and row["seeds"] == 2  # cut.mcap's two episodes recovered
+    assert row["episodes"] == 4 and row["seeds"] == 2  # cut.mcap is left out, not mixed in
     report = (tmp_path / "out" / "report.md").read_text()
-    assert "- Files read: 5\n- Episodes: 7\n- Problems: 2\n" in report
+    assert "- Files read: 5\n- Episodes: 5\n- Problems: 2\n" in report
     assert "broken.mcap: not an MCAP file" in report
-    assert [p.name for p in result.written] == ["report.md", "report.csv"]
+    assert [p.name for p in result.written] == ["report.md", "report.csv", "report.tex"]
     assert pl.read_csv(tmp_path / "out" / "report.csv").height == 2
     printed = console.export_text()
     assert "problem:" in printed and "return / kbit" in printed
@@ -220,7 +219,8 @@ def test_report_writes_the_convergence_and_civ_parts_or_says_why_not(tmp_path):
                            "saliency": float(i % 2), "confidence": 0.5, "true_gain": 0.2 * i})
     log.close()
     result = write_report([tmp_path / "runs"], tmp_path / "out", Console(width=200))
-    for name in ("conv.md", "conv.csv", "conv.png", "conv.pdf", "civ.md", "civ.png"):
+    for name in ("conv.md", "conv.csv", "conv.tex", "conv-curve.csv", "conv.png", "conv.pdf",
+                 "civ.md", "civ.tex", "civ.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0, name
         assert tmp_path / "out" / name in result.written
     assert "Pearson" in (tmp_path / "out/civ.md").read_text()
@@ -263,7 +263,8 @@ def test_wmcdt_loss_curves_come_from_wmcdt_training_logs_only(tmp_path):
         for step in range(0, 3000, 100):
             log.write("/train", {"env_steps": step, "twin/kl": 1.0 + step, "twin/reward": 2.0})
         log.close()
-    runs = wmcdt_training(find_logs([tmp_path]))
+    logs = load_logs(find_logs([tmp_path]))
+    runs = wmcdt_training(logs.train, logs.configs)
     assert list(runs) == [tmp_path / "wmcdt" / "seed=0"] and len(runs[tmp_path / "wmcdt" /
                                                                      "seed=0"]) == 30
     written = loss_figure(runs, tmp_path / "conv2")
@@ -291,9 +292,13 @@ def test_per_and_ablation_figures_group_by_the_stored_config(tmp_path):
                   f"  name: wmcdt\n  horizon: {h}\n", "wmcdt", "civ", float(h))
               for v in ("rssm", "deterministic") for h in (5, 10)]
     frame, _ = load_episodes(files)
-    settings = run_settings(files)
+    settings = run_settings(load_logs(files).configs)
     assert settings.filter(pl.col("file") == str(files[0]))["per"].to_list() == ["0.0"]
-    assert [p.name for p in per_figure(frame, settings, tmp_path)] == ["per.png", "per.pdf"]
+    assert [p.name for p in per_figure(frame, settings, tmp_path)] == [
+        "per.md", "per.csv", "per.tex", "per.png", "per.pdf"]
+    points = pl.read_csv(tmp_path / "per.csv").sort("method", "per")
+    # η per seed = 1000 · R / C with R = 10 − 10·PER and C = 1000 bit
+    assert points["eta"].to_list() == pytest.approx([10.0, 8.0, 10.0, 8.0])
     ablations = ablation_figures(frame, settings, tmp_path)
     assert list(ablations) == ["dynamics"]  # one family varies; the others are skipped
     assert all(p.stat().st_size > 0 for p in ablations["dynamics"])

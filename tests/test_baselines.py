@@ -214,7 +214,8 @@ def test_each_baseline_trains_checkpoints_resumes_and_evaluates(method, runner, 
     assert {e["env_steps"] for e in logged["/episode"] if e["mode"] == "eval"} >= {0}
     for key in KEYS[method]:
         assert any(key in r for r in logged["/train"]), key
-    assert all(math.isfinite(r["train/alpha"]) for r in logged["/train"])
+    updates = [r for r in logged["/train"] if "cost/parameters" not in r]
+    assert updates and all(math.isfinite(r["train/alpha"]) for r in updates)
     more = runner.invoke(app, ["train", *settings(method), "--steps", "300"])
     assert more.exit_code == 0, more.output
     assert torch.load(run / "checkpoint.pt", weights_only=False)["env_steps"] >= 300

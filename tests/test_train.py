@@ -60,6 +60,11 @@ def test_train_writes_logs_checkpoints_and_the_final_summary(trained):
     for key in ("twin/loss", "twin/kl", "control/actor", "control/critic", "train/alpha",
                 "train/ratio", "train/update_ms", "selector/bce", "encoder/loss"):
         assert key in first or any(key in r for r in records["/train"]), key
+    # one cost record per periodic evaluation; the first comes before any training
+    costs = [r for r in records["/train"] if "cost/parameters" in r]
+    assert [r["env_steps"] for r in costs] == sorted({e["env_steps"] for e in evals})
+    assert costs[0]["cost/train_step_ms"] is None and costs[-1]["cost/train_step_ms"] > 0
+    assert all(r["cost/latency_slot_ms"] > 0 and r["cost/parameters"] > 10_000 for r in costs)
     assert "eval after" in result.output and "checkpoint:" in result.output
 
 

@@ -184,7 +184,7 @@ def _civ_task(cfg: DictConfig) -> None:
     if problems or pairs.height == 0:
         fail(f"{result.log_path} holds no /civ record (no slot sent a token); raise "
              "civ.sample_prob or civ.max_episodes")
-    table = write_civ_report(pairs, run_dir / "civ-corr")
+    table, _ = write_civ_report(pairs, run_dir / "civ-corr")
     out = Console()
     out.print(civ_markdown(table), soft_wrap=True)
     out.print(f"{result.states} slots, {result.pairs} token pairs in {result.wall_s:.0f} s; "
@@ -315,9 +315,13 @@ def report_command(
     out: Annotated[
         Path | None, typer.Option(help="Output directory (default runs/report).")
     ] = None,
+    formats: Annotated[
+        str, typer.Option("--format", help="Table formats, comma-separated: md, csv, tex.")
+    ] = "md,csv,tex",
 ) -> None:
-    """Reduce [bold]/episode[/] logs into report.md and report.csv and print the table."""
-    from .analysis import write_report
+    """Reduce run logs into the paper's tables (Markdown, CSV, LaTeX) and figures (PNG, PDF)
+    and print the summary table."""
+    from .analysis import parse_formats, write_report
 
     try:
         paths, overrides = [], []
@@ -328,13 +332,18 @@ def report_command(
                 overrides.append(item)
             else:
                 raise UserError(f"{item} does not exist; pass run directories or .mcap files")
+        try:
+            chosen = parse_formats(formats)
+        except ValueError as exc:
+            raise UserError(f"--format {formats}: {exc}") from exc
         (cfg,) = compose_checked("report", overrides)[:1]
         paths = paths or [Path(cfg.runs_root)]
         if not any(p.exists() for p in paths):
             raise UserError(f"{paths[0]} does not exist; run `wmcdt eval` first or pass a path")
         out_dir = out or Path(cfg.out_dir)
         check_writable(out_dir)
-        result = write_report(paths, out_dir, _wide_console(), float(cfg.convergence_level))
+        result = write_report(paths, out_dir, _wide_console(), float(cfg.convergence_level),
+                              chosen)
     except UserError as exc:
         fail(str(exc))
     if result.summary.height == 0:

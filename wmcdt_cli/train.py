@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +76,30 @@ def _load_checkpoint(path: Path) -> dict:
                         "to train from scratch, or restore a good copy") from exc
 
 
+class TimedAgent:
+    """An agent whose per-slot calls (``packet``: encode, score, select; ``act``: the server's
+    control) are timed: their summed wall time over ``slots`` is the online latency."""
+
+    def __init__(self, agent):
+        self.agent, self.seconds, self.slots = agent, 0.0, 0
+
+    def __getattr__(self, name):
+        return getattr(self.agent, name)
+
+    def packet(self, state, obs):
+        start = time.perf_counter()
+        out = self.agent.packet(state, obs)
+        self.seconds += time.perf_counter() - start
+        return out
+
+    def act(self, state, obs, info, reception=None):
+        start = time.perf_counter()
+        out = self.agent.act(state, obs, info, reception)
+        self.seconds += time.perf_counter() - start
+        self.slots += 1
+        return out
+
+
 class Trainer:
     """The loop state of one training run; ``run()`` trains to ``train.env_steps``."""
 
@@ -89,6 +114,7 @@ class Trainer:
         self.recent = deque(maxlen=20)
         self.last_metrics: dict = {}
         self.last_eval: list[dict] = []
+        self.train_clock = [0.0, 0]  # wall seconds and env steps of training since the last cost
 
     def run(self) -> TrainResult:
         self.agent.build_model(self.say)
@@ -141,7 +167,10 @@ class Trainer:
         self.agent.explore = getattr(self.agent.params, "explore_noise", True)
         spec = self._spec(self.episodes, train_env_seed(int(self.cfg.seed), self.episodes),
                           "train")
+        start, steps = time.perf_counter(), self.env_steps
         record = run_episode(self.env, self.agent, log, spec, self.env_steps, self._on_slot(log))
+        self.train_clock[0] += time.perf_counter() - start
+        self.train_clock[1] += self.env_steps - steps
         self.episodes += 1
         self.learner.end_episode(record)
         self.recent.append(record)
@@ -166,10 +195,21 @@ class Trainer:
     def _evaluate(self, log: RunLog) -> None:
         self.agent.explore = False
         self.last_eval = []
+        timed = TimedAgent(self.agent)
         for i in range(int(self.cfg.train.eval_episodes)):
             spec = self._spec(i, int(self.cfg.eval.seed_base) + i, "eval")
-            self.last_eval.append(run_episode(self.eval_env, self.agent, log, spec,
-                                              self.env_steps))
+            self.last_eval.append(run_episode(self.eval_env, timed, log, spec, self.env_steps))
+        self._log_cost(log, timed)
+
+    def _log_cost(self, log: RunLog, timed: TimedAgent) -> None:
+        """The method's cost (paper Table III) as a /train record; ``*_ms`` is wall time."""
+        seconds, steps = self.train_clock
+        log.write("/train", {
+            "env_steps": self.env_steps, "updates": getattr(self.learner, "updates", 0),
+            "cost/parameters": sum(p.numel() for p in self.agent.model.parameters()),
+            "cost/train_step_ms": 1e3 * seconds / steps if steps else None,
+            "cost/latency_slot_ms": 1e3 * timed.seconds / timed.slots if timed.slots else None})
+        self.train_clock = [0.0, 0]
 
     def status(self) -> str:
         """The live line: env steps, episodes, recent success and return-per-kbit, α, update."""

@@ -25,3 +25,4 @@ method:
   price_value: 0.0
   price_window: 10
   gate_hidden: 64
+  gate_start_steps: 0        # env steps before the gate trains (its log-probability enters the update)

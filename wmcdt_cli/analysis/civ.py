@@ -15,6 +15,7 @@ import numpy as np
 import polars as pl
 
 from wmcdt_cli.analysis.plots import pyplot, save
+from wmcdt_cli.analysis.render import FORMATS, TextTable, markdown, write_table
 from wmcdt_cli.analysis.robust import correlation_ci, fit_line, kendall_tau, pearson, spearman
 from wmcdt_cli.runlog import read_topics
 
@@ -62,25 +63,17 @@ def _cell(row: dict, name: str) -> str:
     return f"{row[name]:.3f} [{row[name + '_low']:.3f}, {row[name + '_high']:.3f}]"
 
 
+def civ_text(table: pl.DataFrame) -> TextTable:
+    rows = [[LABELS[r["metric"]], str(r["pairs"]), _cell(r, "pearson"), _cell(r, "spearman"),
+             _cell(r, "kendall"), f"{r['slope']:.3g}", f"{r['intercept']:.3g}"]
+            for r in table.iter_rows(named=True)]
+    return TextTable(headers=["metric", "pairs", "Pearson r [95 % CI]", "Spearman ρ [95 % CI]",
+                              "Kendall τ [95 % CI]", "slope", "intercept"],
+                     right=[False, True, False, False, False, True, True], rows=rows)
+
+
 def civ_markdown(table: pl.DataFrame) -> str:
-    head = ("| metric | pairs | Pearson r [95 % CI] | Spearman ρ [95 % CI] | Kendall τ [95 % CI] "
-            "| slope | intercept |\n|---|---:|---|---|---|---:|---:|\n")
-    return head + "".join(
-        f"| {LABELS[r['metric']]} | {r['pairs']} | {_cell(r, 'pearson')} | "
-        f"{_cell(r, 'spearman')} | {_cell(r, 'kendall')} | {r['slope']:.3g} | "
-        f"{r['intercept']:.3g} |\n" for r in table.iter_rows(named=True))
-
-
-def civ_latex(table: pl.DataFrame) -> str:
-    lines = [r"\begin{tabular}{lrlllrr}", r"\toprule",
-             r"metric & pairs & Pearson $r$ & Spearman $\rho$ & Kendall $\tau$ & slope & "
-             r"intercept \\", r"\midrule"]
-    for r in table.iter_rows(named=True):
-        cells = [_cell(r, k).replace("[", "$[").replace("]", "]$") for k in
-                 ("pearson", "spearman", "kendall")]
-        lines.append(f"{r['metric'].replace('_', ' ')} & {r['pairs']} & {' & '.join(cells)} & "
-                     f"{r['slope']:.3g} & {r['intercept']:.3g} \\\\")
-    return "\n".join([*lines, r"\bottomrule", r"\end{tabular}", ""])
+    return markdown(civ_text(table))
 
 
 def civ_figure(pairs: pl.DataFrame, table: pl.DataFrame, stem: Path) -> list[Path]:
@@ -105,11 +98,9 @@ def civ_figure(pairs: pl.DataFrame, table: pl.DataFrame, stem: Path) -> list[Pat
     return save(fig, stem)
 
 
-def write_civ_report(pairs: pl.DataFrame, out_stem: Path, reps: int = 2000) -> pl.DataFrame:
-    """Table (md, csv, tex) and figure (png, pdf) next to ``out_stem``; returns the table."""
+def write_civ_report(pairs: pl.DataFrame, out_stem: Path, reps: int = 2000,
+                     formats: Iterable[str] = FORMATS) -> tuple[pl.DataFrame, list[Path]]:
+    """Table (``formats``) and figure (png, pdf) at ``out_stem``; the table and the paths."""
     table = civ_table(pairs, reps)
-    out_stem.with_suffix(".md").write_text(civ_markdown(table))
-    table.write_csv(out_stem.with_suffix(".csv"))
-    out_stem.with_suffix(".tex").write_text(civ_latex(table))
-    civ_figure(pairs, table, out_stem)
-    return table
+    written = write_table(civ_text(table), table, out_stem, formats)
+    return table, written + civ_figure(pairs, table, out_stem)

@@ -16,7 +16,8 @@ import numpy as np
 import polars as pl
 
 from wmcdt_cli.analysis.plots import pyplot, save
-from wmcdt_cli.analysis.robust import probability_of_improvement
+from wmcdt_cli.analysis.render import TextTable
+from wmcdt_cli.analysis.robust import probability_of_improvement_ci
 from wmcdt_cli.analysis.stats import return_per_kbit
 
 REFERENCE = "wmcdt"
@@ -79,8 +80,9 @@ def claims_table(final: pl.DataFrame, reps: int = 2000) -> pl.DataFrame:
             for name in ("eta", "success"):
                 a, b = ours[name].to_numpy(), theirs[name].to_numpy()
                 point, low, high = relative_gain(a, b, reps)
+                p, p_low, p_high = probability_of_improvement_ci(a, b, reps)
                 row.update({f"{name}_gain": point, f"{name}_low": low, f"{name}_high": high,
-                            f"p_{name}": probability_of_improvement(a, b)})
+                            f"p_{name}": p, f"p_{name}_low": p_low, f"p_{name}_high": p_high})
             rows.append(row)
     return pl.DataFrame(rows) if rows else pl.DataFrame()
 
@@ -92,15 +94,22 @@ def _gain(row: dict, name: str) -> str:
             f"{row[f'{name}_high']:+.1f}]")
 
 
-def claims_markdown(table: pl.DataFrame) -> str:
-    head = ("| baseline | budget | seeds (WM-CDT/B) | η gain: paper | η gain: measured [95 % CI] "
-            "| P(WM-CDT > B), η | success gain: paper | success gain: measured [95 % CI] | "
-            "P(WM-CDT > B), success |\n|---|---:|---:|---:|---|---:|---:|---|---:|\n")
-    return head + "".join(
-        f"| {r['baseline']} | {r['budget']} | {r['seeds']} | +{r['paper_eta_gain']:.1f} % | "
-        f"{_gain(r, 'eta')} | {r['p_eta']:.2f} | +{r['paper_success_gain']:.1f} % | "
-        f"{_gain(r, 'success')} | {r['p_success']:.2f} |\n"
-        for r in table.iter_rows(named=True))
+def _p(row: dict, name: str) -> str:
+    return f"{row[f'p_{name}']:.2f} [{row[f'p_{name}_low']:.2f}, {row[f'p_{name}_high']:.2f}]"
+
+
+def claims_text(table: pl.DataFrame) -> TextTable:
+    rows = [[r["baseline"], str(r["budget"]), r["seeds"], f"+{r['paper_eta_gain']:.1f} %",
+             _gain(r, "eta"), _p(r, "eta"), f"+{r['paper_success_gain']:.1f} %",
+             _gain(r, "success"), _p(r, "success")] for r in table.iter_rows(named=True)]
+    return TextTable(
+        headers=["baseline", "budget", "seeds (WM-CDT/B)", "η gain: paper",
+                 "η gain: measured [95 % CI]", "P(WM-CDT > B), η [95 % CI]",
+                 "success gain: paper", "success gain: measured [95 % CI]",
+                 "P(WM-CDT > B), success [95 % CI]"],
+        right=[False, True, True, True, False, True, True, False, True], rows=rows,
+        note="Gains: mean over seeds of WM-CDT over the baseline's, minus 1; bootstrap "
+             "intervals resample each method's seeds. P: probability of improvement over seeds.")
 
 
 def budget_figures(final: pl.DataFrame, out_dir: Path) -> list[Path]:

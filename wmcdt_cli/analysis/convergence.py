@@ -9,15 +9,17 @@ the first env-step count at which the seed-mean curve reaches a given η level.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 
 from wmcdt_cli.analysis.plots import pyplot, save
+from wmcdt_cli.analysis.render import FORMATS, TextTable, write_table
 from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
 
-TRAINING_LOG = "train-part="
+TRAINING_LOG = "train-part="  # also tables.TRAINING_LOG: the name of `wmcdt train` logs
 KEYS = ("method", "selector", "budget")
 
 
@@ -67,13 +69,14 @@ def steps_to_level(curve: pl.DataFrame, level: float) -> pl.DataFrame:
     return pl.DataFrame(rows) if rows else pl.DataFrame()
 
 
-def convergence_markdown(table: pl.DataFrame) -> str:
-    head = ("| method | selector | budget | first env steps with η ≥ level | level | last "
-            "evaluation | η there |\n|---|---|---:|---:|---:|---:|---:|\n")
-    return head + "".join(
-        f"| {r['method']} | {r['selector']} | {r['budget']} | "
-        f"{'not reached' if r['env_steps'] is None else r['env_steps']} | {r['level']:g} | "
-        f"{r['final_env_steps']} | {r['final_eta']:.2f} |\n" for r in table.iter_rows(named=True))
+def convergence_table(table: pl.DataFrame) -> TextTable:
+    rows = [[str(r["method"]), str(r["selector"]), str(r["budget"]),
+             "not reached" if r["env_steps"] is None else str(r["env_steps"]),
+             f"{r['level']:g}", str(r["final_env_steps"]), f"{r['final_eta']:.2f}"]
+            for r in table.iter_rows(named=True)]
+    return TextTable(headers=["method", "selector", "budget", "first env steps with η ≥ level",
+                              "level", "last evaluation", "η there"],
+                     right=[False, False, True, True, True, True, True], rows=rows)
 
 
 def convergence_figure(curve: pl.DataFrame, level: float, stem: Path) -> list[Path]:
@@ -96,14 +99,16 @@ def convergence_figure(curve: pl.DataFrame, level: float, stem: Path) -> list[Pa
     return save(fig, stem)
 
 
-def write_convergence(episodes: pl.DataFrame, out_dir: Path, level: float) -> list[Path]:
-    """conv.{md,csv,png,pdf} in ``out_dir``; nothing (and no files) without periodic evals."""
+def write_convergence(episodes: pl.DataFrame, out_dir: Path, level: float,
+                      formats: Iterable[str] = FORMATS) -> list[Path]:
+    """conv.{formats} (first crossings), conv-curve.csv (the curve) and conv.{png,pdf} in
+    ``out_dir``; nothing (and no files) without periodic evaluations."""
     points = curve_points(episodes)
     if points.height == 0:
         return []
     curve = curves(points)
     table = steps_to_level(curve, level)
-    (out_dir / "conv.md").write_text(convergence_markdown(table))
-    curve.write_csv(out_dir / "conv.csv")
-    return [out_dir / "conv.md", out_dir / "conv.csv",
+    written = write_table(convergence_table(table), table, out_dir / "conv", formats)
+    curve.write_csv(out_dir / "conv-curve.csv")
+    return [*written, out_dir / "conv-curve.csv",
             *convergence_figure(curve, level, out_dir / "conv")]

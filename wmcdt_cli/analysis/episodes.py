@@ -1,11 +1,13 @@
-"""Find run logs and load their ``/episode`` records into one DataFrame."""
+"""Find run logs and read, in one pass per file, everything the report needs from them."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
+import yaml
 
 from wmcdt_cli.runlog import EPISODE_TOPIC, SCHEMAS, read_topics
 
@@ -44,20 +46,65 @@ def find_logs(paths: Iterable[Path]) -> list[Path]:
     return sorted(found)
 
 
-def load_episodes(files: Iterable[Path]) -> tuple[pl.DataFrame, list[str]]:
-    """Read every ``/episode`` record of ``files`` into one DataFrame with a ``file`` column.
+TRAIN_TOPIC, CIV_TOPIC = "/train", "/civ"
+REPORT_TOPICS = (EPISODE_TOPIC, TRAIN_TOPIC, CIV_TOPIC)
 
-    Damaged or truncated files still contribute what could be recovered; each one adds a
-    line to the returned problems instead of stopping the reduction.
+
+@dataclass(frozen=True)
+class Logs:
+    """What the report reads, from the complete files only, each file read once.
+
+    ``episodes`` and ``civ`` carry a ``file`` column; ``train`` and ``configs`` are keyed by
+    file (``configs``: the resolved config stored in the file's metadata, ``{}`` if none).
+    ``problems`` names every file that was left out and why.
     """
-    rows: list[dict] = []
-    problems: list[str] = []
+
+    files: list[Path]
+    episodes: pl.DataFrame
+    train: dict[Path, list[dict]]
+    civ: pl.DataFrame
+    configs: dict[Path, dict]
+    problems: list[str]
+
+
+def _config(metadata: dict) -> dict:
+    text = metadata.get("config", {}).get("yaml")
+    try:
+        config = yaml.safe_load(text) if text else {}
+    except yaml.YAMLError:
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
+def load_logs(files: Iterable[Path]) -> Logs:
+    """Read ``/episode``, ``/train``, ``/civ`` and the stored config of every file.
+
+    A truncated or damaged file is named in ``problems`` and skipped as a whole: a run still
+    being written, or killed, must not mix part of itself into the tables.
+    """
+    files = list(files)
+    episodes, civ, problems = [], [], []
+    train: dict[Path, list[dict]] = {}
+    configs: dict[Path, dict] = {}
     for file in files:
-        log = read_topics(file, [EPISODE_TOPIC])
-        if log.problem is not None:
-            problems.append(log.problem)
-        rows.extend({**record, "file": str(file)} for record in log.records[EPISODE_TOPIC])
-    return _frame(rows), problems
+        log = read_topics(file, REPORT_TOPICS)
+        if not log.complete:
+            problems.append(f"{log.problem}; skipped, none of its records are used")
+            continue
+        episodes.extend({**r, "file": str(file)} for r in log.records[EPISODE_TOPIC])
+        civ.extend({**r, "file": str(file)} for r in log.records[CIV_TOPIC])
+        if log.records[TRAIN_TOPIC]:
+            train[file] = log.records[TRAIN_TOPIC]
+        configs[file] = _config(log.metadata)
+    return Logs(files, _frame(episodes), train, pl.DataFrame(civ) if civ else pl.DataFrame(),
+                configs, problems)
+
+
+def load_episodes(files: Iterable[Path]) -> tuple[pl.DataFrame, list[str]]:
+    """Every ``/episode`` record of the complete ``files`` (with a ``file`` column), and one
+    line per file skipped as truncated or damaged (:func:`load_logs`)."""
+    logs = load_logs(files)
+    return logs.episodes, logs.problems
 
 
 def _frame(rows: list[dict]) -> pl.DataFrame:

@@ -7,32 +7,22 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from wmcdt_cli.analysis.plots import pyplot, save
-from wmcdt_cli.runlog import read_topics
 
 LOSSES = ("twin/decoder", "twin/reward", "twin/kl", "control/critic", "control/actor",
           "selector/bce", "encoder/td")
 SMOOTH = 25  # records in the moving average (one record per update stage)
 
 
-def _method(metadata: dict) -> str | None:
-    text = metadata.get("config", {}).get("yaml")
-    try:
-        return (yaml.safe_load(text) or {}).get("method", {}).get("name") if text else None
-    except yaml.YAMLError:
-        return None
-
-
-def wmcdt_training(files: list[Path]) -> dict[Path, list[dict]]:
-    """Run directory → its ``/train`` records (all parts, in order), WM-CDT runs only;
-    damaged parts are left out."""
+def wmcdt_training(train: dict[Path, list[dict]],
+                   configs: dict[Path, dict]) -> dict[Path, list[dict]]:
+    """Run directory → its ``/train`` update records (all parts, in order), WM-CDT runs only."""
     runs: dict[Path, list[dict]] = defaultdict(list)
-    for file in sorted(f for f in files if f.name.startswith("train-part=")):
-        log = read_topics(file, ["/train"])
-        if log.complete and _method(log.metadata) == "wmcdt":
-            runs[file.parent] += log.records["/train"]
+    for file in sorted(f for f in train if f.name.startswith("train-part=")):
+        method = configs.get(file, {}).get("method", {})
+        if isinstance(method, dict) and method.get("name") == "wmcdt":
+            runs[file.parent] += [r for r in train[file] if "cost/parameters" not in r]
     return dict(runs)
 
 

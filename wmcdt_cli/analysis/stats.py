@@ -7,27 +7,10 @@ import math
 import numpy as np
 import numpy.typing as npt
 import polars as pl
-from scipy import stats
+
+from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
 
 ArrayLike = npt.ArrayLike
-
-
-def mean_ci(values: ArrayLike, level: float = 0.95) -> tuple[float, float]:
-    """Sample mean and Student-t confidence half-width of ``values``.
-
-    ``mean = (1/n) Σ x_i``, ``half_width = t_{(1+level)/2, n-1} · s / √n`` with the sample
-    standard deviation ``s = √(Σ (x_i - mean)² / (n-1))``. The half-width is NaN for
-    ``n < 2`` and the mean is NaN for ``n = 0``. Values must be finite; filter NaN first.
-    """
-    x = np.asarray(values, dtype=np.float64).ravel()
-    n = x.size
-    if n == 0:
-        return math.nan, math.nan
-    mean = float(x.mean())
-    if n < 2:
-        return mean, math.nan
-    quantile = float(stats.t.ppf((1.0 + level) / 2.0, df=n - 1))
-    return mean, quantile * float(x.std(ddof=1)) / math.sqrt(n)
 
 
 def return_per_kbit(discounted_return: ArrayLike, discounted_bits: ArrayLike) -> float:
@@ -50,32 +33,43 @@ def return_per_kbit(discounted_return: ArrayLike, discounted_bits: ArrayLike) ->
 
 
 GROUP_COLUMNS = ("method", "selector", "budget", "mode")
+# per metric: mean over seeds, its bootstrap interval, and (where it is a headline) the IQM
 SUMMARY_SCHEMA: dict[str, pl.DataType] = {
-    "method": pl.String(),
-    "selector": pl.String(),
-    "budget": pl.Int64(),
-    "mode": pl.String(),
-    "episodes": pl.Int64(),
-    "seeds": pl.Int64(),
-    "success_rate": pl.Float64(),
-    "success_ci": pl.Float64(),
-    "collision_rate": pl.Float64(),
-    "discounted_return": pl.Float64(),
-    "discounted_return_ci": pl.Float64(),
-    "kbit_per_episode": pl.Float64(),
-    "return_per_kbit": pl.Float64(),
-    "return_per_kbit_ci": pl.Float64(),
-}
+    "method": pl.String(), "selector": pl.String(), "budget": pl.Int64(), "mode": pl.String(),
+    "episodes": pl.Int64(), "seeds": pl.Int64(),
+    "success_rate": pl.Float64(), "success_low": pl.Float64(), "success_high": pl.Float64(),
+    "success_iqm": pl.Float64(), "collision_rate": pl.Float64(),
+    "discounted_return": pl.Float64(), "discounted_return_low": pl.Float64(),
+    "discounted_return_high": pl.Float64(), "kbit_per_episode": pl.Float64(),
+    "return_per_kbit": pl.Float64(), "return_per_kbit_low": pl.Float64(),
+    "return_per_kbit_high": pl.Float64(), "return_per_kbit_iqm": pl.Float64(),
+}  # fmt: skip
+
+
+def seed_interval(values: ArrayLike, level: float = 0.95, reps: int = 2000,
+                  seed: int = 0) -> tuple[float, float, float, float]:
+    """(mean, low, high, IQM) of per-seed values: the percentile bootstrap over seeds
+    (rliable's stratified bootstrap with one stratum, a table row being one task) at
+    ``level``. The interval is NaN below two seeds, everything NaN for none."""
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if x.size == 0:
+        return math.nan, math.nan, math.nan, math.nan
+    if x.size < 2:
+        return float(x[0]), math.nan, math.nan, float(x[0])
+    mean, low, high = stratified_bootstrap_ci([x], np.mean, reps, level, seed)
+    return mean, low, high, iqm(x)
 
 
 def summarise(episodes: pl.DataFrame, level: float = 0.95) -> pl.DataFrame:
-    """One row per (method, budget, mode): each metric per seed, then mean ± CI over seeds.
+    """One row per (method, selector, budget, mode): each metric per seed, then across seeds.
 
     The seed is the unit of replication, so a seed with many episodes weighs no more than
     one with few. Per seed: success and collision rates, mean discounted return, mean
-    discounted kbit and :func:`return_per_kbit`; across seeds: :func:`mean_ci` at ``level``
-    (CI NaN with one seed). Seeds that sent no bits have no return per kbit and are left
-    out of its mean; it is NaN when no seed sent any. Rows are sorted by mode, method, budget.
+    discounted kbit and :func:`return_per_kbit` (a ratio of means); across seeds: the mean
+    with a percentile-bootstrap interval at ``level`` (:func:`seed_interval`) and, for success
+    and return per kbit, the interquartile mean. Seeds that sent no bits have no return per
+    kbit and are left out of its statistics; they are NaN when no seed sent any. Rows are
+    sorted by mode, method, selector, budget.
     """
     rows = [
         _summary_row(key, group, level)
@@ -92,22 +86,11 @@ def _summary_row(key: tuple, group: pl.DataFrame, level: float) -> tuple:
     per_seed = [_seed_metrics(seed_group) for _, seed_group in seeds]
     column = {name: np.array([seed[name] for seed in per_seed]) for name in per_seed[0]}
     efficiency = column["return_per_kbit"]
-    success, success_ci = mean_ci(column["success"], level)
-    discounted_return, return_ci = mean_ci(column["discounted_return"], level)
-    per_kbit, per_kbit_ci = mean_ci(efficiency[np.isfinite(efficiency)], level)
-    return (
-        *key,
-        group.height,
-        len(per_seed),
-        success,
-        success_ci,
-        float(column["collision"].mean()),
-        discounted_return,
-        return_ci,
-        float(column["kbit"].mean()),
-        per_kbit,
-        per_kbit_ci,
-    )
+    success = seed_interval(column["success"], level)
+    discounted_return = seed_interval(column["discounted_return"], level)[:3]
+    per_kbit = seed_interval(efficiency[np.isfinite(efficiency)], level)
+    return (*key, group.height, len(per_seed), *success, float(column["collision"].mean()),
+            *discounted_return, float(column["kbit"].mean()), *per_kbit)
 
 
 def _seed_metrics(episodes: pl.DataFrame) -> dict[str, float]:

@@ -51,8 +51,11 @@ class A2cParams:
     price_value: float = 0.0
     price_window: int = 10
     gate_hidden: int = 64
+    gate_start_steps: int = 0  # env steps before the gate's log-probability enters the update
 
     def __post_init__(self):
+        if self.gate_start_steps < 0:
+            raise ValueError("gate_start_steps must be >= 0")
         if min(self.rollout_steps, self.hidden_dim, self.token_hidden, self.price_window) < 1:
             raise ValueError("rollout_steps, hidden_dim, token_hidden and price_window must be "
                              ">= 1")

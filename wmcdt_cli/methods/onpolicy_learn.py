@@ -89,7 +89,8 @@ class OnPolicyLearner:
         self.rollout.append({
             "codes": packet.codes, "received": np.zeros(n, np.int8) if reception is None
             else reception.received, "sampled": packet.sampled if packet.sampled is not None
-            else np.zeros(n, np.int8), "gated": packet.sampled is not None,
+            else np.zeros(n, np.int8), "gated": packet.sampled is not None
+            and int(self.model.env_steps) >= self.p.gate_start_steps,
             "raw_action": extra["raw_action"], "prev_action": extra["prev_action"],
             "reward": shaped, "bits": packet.bits, "terminated": slot.terminated, "end": end,
             "first": self.first, "norm_reward": self.scaler(shaped, end)})

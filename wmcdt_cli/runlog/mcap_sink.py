@@ -11,7 +11,7 @@ import orjson
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
-from wmcdt_cli.runlog.schemas import EPISODE_TOPIC, SCHEMA_VERSION, schema_for
+from wmcdt_cli.runlog.schemas import EPISODE_TOPIC, SCHEMA_VERSION, STEP_TOPIC, schema_for
 
 LIBRARY = f"wmcdt runlog v{SCHEMA_VERSION}; {LIBRARY_IDENTIFIER}"
 _TICK_NS = 1_000
@@ -28,9 +28,11 @@ class McapSink:
         clock: zero-argument callable giving ``log_time`` in ns. Without one, message ``k``
             of the file gets ``k`` µs, so that a rerun with the same seed writes the same bytes.
 
-    Each ``/episode`` record is written in a chunk of its own and flushed to the OS:
-    a killed writer loses at most the episode in progress, and a reader that wants only
-    ``/episode`` skips every ``/step`` chunk through the chunk index.
+    ``/step`` records go into the open chunk as they come. Every other topic's records wait
+    until the next ``/episode`` record (or ``close``) and are then written, in order and with
+    the ``/episode`` record last, in a chunk of their own, flushed to the OS: a killed writer
+    loses at most the episode in progress, and a reader that wants only the summary topics
+    (``/episode``, ``/train``, ``/civ``) skips every ``/step`` chunk through the chunk index.
     """
 
     def __init__(
@@ -52,6 +54,7 @@ class McapSink:
         self._channels: dict[str, int] = {}
         self._clock = clock
         self._messages = 0
+        self._pending: list[tuple[int, int, bytes]] = []
         self._closed = False
 
     def write(self, topic: str, record: dict[str, Any]) -> None:
@@ -64,12 +67,22 @@ class McapSink:
         data = orjson.dumps(record, option=_ORJSON_OPTIONS)
         log_time = self._clock() if self._clock is not None else self._messages * _TICK_NS
         self._messages += 1
+        if topic == STEP_TOPIC:
+            self._writer.add_message(channel_id, log_time, data, log_time)
+            return
+        self._pending.append((channel_id, log_time, data))
         if topic == EPISODE_TOPIC:
-            self._writer.flush()  # close the episode's /step chunk first
+            self._write_pending()
+
+    def _write_pending(self) -> None:
+        if not self._pending:
+            return
+        self._writer.flush()  # close the episode's /step chunk first
+        for channel_id, log_time, data in self._pending:
             self._writer.add_message(channel_id, log_time, data, log_time)
-            self._writer.flush()
-        else:
-            self._writer.add_message(channel_id, log_time, data, log_time)
+        self._writer.flush()
+        self._file.flush()
+        self._pending.clear()
 
     def close(self) -> None:
         """Write the summary and indexes and close the file. Idempotent."""
@@ -77,6 +90,7 @@ class McapSink:
             return
         self._closed = True
         try:
+            self._write_pending()
             self._writer.finish()
         finally:
             self._file.close()
