@@ -43,6 +43,7 @@ civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true c
   horizon_slots: 40        # slots of the true closed-loop rollouts (20 s; default-world episodes last ~20-120)
   sample_prob: 0.1         # chance that a slot with a non-empty packet is sampled
   max_episodes: 200
+  batch: 64                # rollouts played in lockstep, the agent batched across them (one env each)
 train:                     # `wmcdt train` (learned methods); the CPU preset: about 1 h (stage 1 ~5 min, updates ~50 min)
   env_steps: 100000
   eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)

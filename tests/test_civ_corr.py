@@ -151,3 +151,50 @@ def test_civ_corr_refuses_other_methods_and_untrained_runs(runner, runs_root):
 
 def test_world_params_default_is_what_the_fixture_world_extends():
     assert WorldParams().max_slots >= 6  # the known-answer rollouts fit in an episode
+
+
+def test_lockstep_lanes_give_the_gains_of_one_by_one_rollouts():
+    env, agent = _env("fixed_per"), KnownAgent()
+    obs, info = env.reset(seed=4)
+    _, packet = agent.packet({}, obs)
+    args = (agent, {}, obs, info, packet.mask, packet.codes, np.array([0, 1]))
+    one = true_gains(env, *args, horizon=8, gamma=0.9, replicates=3, seed=5)
+    # 3 replicates × 3 arms = 9 rollouts over 4 lanes: batches of 4, 4 and 1
+    lanes = [_env("fixed_per") for _ in range(4)]
+    many = true_gains(env, *args, horizon=8, gamma=0.9, replicates=3, seed=5, lanes=lanes)
+    assert np.array_equal(one[2], many[2])
+
+
+def test_wmcdt_batched_act_and_packet_match_one_loop_at_a_time():
+    import torch
+
+    from wmcdt_cli.channel import Reception
+    from wmcdt_cli.methods import METHODS, MethodContext
+    from wmcdt_cli.methods.base import act_many, packet_many
+    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
+
+    context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": "civ"},
+                            budget=96, seed=0, gamma=0.99, runs_root=None)
+    agent = METHODS["wmcdt"](WorldParams(), context)
+    torch.manual_seed(0)
+    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
+    agent.explore = False
+    env = _env("uav_fading")
+    observations, states = [], []
+    for seed in (1, 2, 3):
+        obs, info = env.reset(seed=seed)
+        observations.append(obs)
+        states.append(agent.reset(info, seed))
+    batch_states, packets = packet_many(agent, states, observations)
+    singles = [agent.packet(s, o)[1] for s, o in zip(states, observations, strict=True)]
+    for batched, single in zip(packets, singles, strict=True):
+        assert np.array_equal(batched.mask, single.mask)
+        assert np.array_equal(batched.codes, single.codes)
+    receptions = [Reception(received=p.mask.copy(), codes=p.codes * p.mask, lost=0 * p.mask,
+                            corrupted=0 * p.mask, snr_db=10.0, per=0.0, los=True)
+                  for p in packets]
+    new, actions = act_many(agent, batch_states, observations, [{}] * 3, receptions)
+    for i in range(3):
+        state, action, _ = agent.act(states[i], observations[i], {}, receptions[i])
+        np.testing.assert_allclose(actions[i], action, atol=1e-5)
+        np.testing.assert_allclose(new[i]["twin"].h, state["twin"].h, atol=1e-5)

@@ -28,9 +28,10 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from .channel import Reception
+from .channel import Reception, make_channel
 from .errors import UserError
 from .evaluate import agent_seed, build_components, package_versions
+from .methods.base import act_many, packet_many
 from .runlog import McapSink, RunLog
 from .selection import packet_bits, twin_returns
 from .semantics import confidence, saliency
@@ -49,11 +50,13 @@ class CivCorrParams:
     horizon_slots: int = 40
     sample_prob: float = 0.1
     max_episodes: int = 200
+    batch: int = 64  # rollouts played in lockstep (one env each), the agent batched across them
 
     def __post_init__(self):
-        if min(self.states, self.replicates, self.horizon_slots, self.max_episodes) < 1:
-            raise ValueError("civ.states, civ.replicates, civ.horizon_slots and "
-                             "civ.max_episodes must be >= 1")
+        if min(self.states, self.replicates, self.horizon_slots, self.max_episodes,
+               self.batch) < 1:
+            raise ValueError("civ.states, civ.replicates, civ.horizon_slots, civ.max_episodes "
+                             "and civ.batch must be >= 1")
         if not 0.0 < self.sample_prob <= 1.0:
             raise ValueError(f"civ.sample_prob must be in (0, 1], got {self.sample_prob}")
 
@@ -66,42 +69,75 @@ def _send(env, packet_mask: np.ndarray, codes: np.ndarray, lengths: np.ndarray, 
     return Reception.silent(len(packet_mask), **info["link"])
 
 
+def closed_loop_returns(envs: list, agent, state, obs: dict, info: dict, masks: list[np.ndarray],
+                        codes: np.ndarray, lengths: np.ndarray, horizon: int,
+                        gamma: float) -> np.ndarray:
+    """Σ_{τ<horizon} γ^τ r_{t+τ} of each lane i: ``envs[i]`` (at the fork, before slot t's
+    uplink) sends ``masks[i]`` at slot t and later what the agent selects. The lanes play in
+    lockstep, so that the agent's per-slot work is one batch (``act_many``, ``packet_many``)."""
+    n = len(envs)
+    states = [copy.deepcopy(state) for _ in range(n)]
+    receptions = [_send(env, m, codes, lengths, info) for env, m in zip(envs, masks, strict=True)]
+    observations, infos = [obs] * n, [info] * n
+    totals, live, discount = np.zeros(n), list(range(n)), 1.0
+    for tau in range(horizon):
+        stepped, actions = act_many(agent, [states[i] for i in live],
+                                    [observations[i] for i in live], [infos[i] for i in live],
+                                    [receptions[i] for i in live])
+        still = []
+        for i, new, action in zip(live, stepped, actions, strict=True):
+            states[i] = new
+            observations[i], reward, terminated, truncated, infos[i] = envs[i].step(action)
+            totals[i] += discount * reward
+            if not (terminated or truncated):
+                still.append(i)
+        discount *= gamma
+        live = still
+        if not live or tau == horizon - 1:
+            break
+        selected, packets = packet_many(agent, [states[i] for i in live],
+                                        [observations[i] for i in live])
+        for i, new, packet in zip(live, selected, packets, strict=True):
+            states[i] = new
+            receptions[i] = _send(envs[i], packet.mask, packet.codes,
+                                  agent.lengths(packet.codes), infos[i])
+    return totals
+
+
 def closed_loop_return(env, agent, state, obs: dict, info: dict, mask: np.ndarray,
                        codes: np.ndarray, lengths: np.ndarray, horizon: int,
                        gamma: float) -> float:
-    """Σ_{τ<horizon} γ^τ r_{t+τ}: slot t sends ``mask``, later slots what the agent selects."""
-    state = copy.deepcopy(state)
-    reception = _send(env, mask, codes, lengths, info)
-    total, discount = 0.0, 1.0
-    for tau in range(horizon):
-        state, action, _ = agent.act(state, obs, info, reception)
-        obs, reward, terminated, truncated, info = env.step(action)
-        total += discount * reward
-        discount *= gamma
-        if terminated or truncated or tau == horizon - 1:
-            break
-        state, packet = agent.packet(state, obs)
-        reception = _send(env, packet.mask, packet.codes, agent.lengths(packet.codes), info)
-    return total
+    """One lane of :func:`closed_loop_returns`: slot t sends ``mask``, later slots what the
+    agent selects."""
+    return float(closed_loop_returns([env], agent, state, obs, info, [mask], codes, lengths,
+                                     horizon, gamma)[0])
 
 
 def true_gains(env, agent, state, obs: dict, info: dict, mask: np.ndarray, codes: np.ndarray,
                members: np.ndarray, horizon: int, gamma: float, replicates: int,
-               seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               seed: int, lanes: list | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean, standard error, per-replicate) of G(B) − G(B ∖ {n}) for each n in ``members``.
 
-    The env is forked at its current state (before slot t's uplink) and restored afterwards.
-    Replicate k reseeds the channel's future with the same seed in every arm.
+    Every (replicate, arm) rollout starts from a fork of ``env``'s current state (before slot
+    t's uplink); replicate k reseeds the channel's future with the same seed in every arm.
+    ``lanes`` are envs of the same world and channel, played ``len(lanes)`` rollouts at a
+    time in lockstep; without them the rollouts run one by one on ``env``, which is restored
+    afterwards either way.
     """
     snap, lengths = env.snapshot(), agent.lengths(codes)
     arms = [mask] + [np.where(np.arange(len(mask)) == n, 0, mask) for n in members]
+    jobs = [(k, a) for k in range(replicates) for a in range(len(arms))]
+    pool = lanes or [env]
     returns = np.zeros((replicates, len(arms)))
-    for k in range(replicates):
-        for a, arm in enumerate(arms):
-            env.restore(snap)
-            env.reseed_channel(int(np.random.SeedSequence([seed, k]).generate_state(1)[0]))
-            returns[k, a] = closed_loop_return(env, agent, state, obs, info, arm, codes,
-                                               lengths, horizon, gamma)
+    for start in range(0, len(jobs), len(pool)):
+        batch = jobs[start:start + len(pool)]
+        for lane, (k, _) in zip(pool, batch, strict=False):
+            lane.restore(snap)
+            lane.reseed_channel(int(np.random.SeedSequence([seed, k]).generate_state(1)[0]))
+        totals = closed_loop_returns(pool[:len(batch)], agent, state, obs, info,
+                                     [arms[a] for _, a in batch], codes, lengths, horizon, gamma)
+        for (k, a), total in zip(batch, totals, strict=True):
+            returns[k, a] = total
     env.restore(snap)
     gains = returns[:, :1] - returns[:, 1:]
     se = gains.std(0, ddof=1) / math.sqrt(replicates) if replicates > 1 \
@@ -172,8 +208,11 @@ def civ_corr(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> CivCor
     """Sample slots of eval episodes, measure every token, write ``/civ`` records (the log
     appears under its name only once complete)."""
     world, agent, channel, params = civ_preflight(cfg, run_dir)
+    channel_cfg = OmegaConf.to_container(cfg.channel, resolve=True)
     agent.prepare(log)
-    sampler = _Sampler(UAVWorldEnv(world, channel=channel), agent, params, cfg, progress)
+    lanes = [UAVWorldEnv(world, channel=make_channel(channel_cfg, world))
+             for _ in range(params.batch)]
+    sampler = _Sampler(UAVWorldEnv(world, channel=channel), agent, params, cfg, progress, lanes)
     metadata = {"config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
                 "versions": package_versions()}
     tmp = run_dir / (LOG_NAME + ".tmp")
@@ -195,8 +234,10 @@ class _Sampler:
     """Plays eval episodes and measures the tokens of randomly chosen slots on the way; the
     played trajectory is the one ``wmcdt eval`` plays (every fork is restored)."""
 
-    def __init__(self, env, agent, params: CivCorrParams, cfg: DictConfig, progress):
+    def __init__(self, env, agent, params: CivCorrParams, cfg: DictConfig, progress,
+                 lanes: list):
         self.env, self.agent, self.params, self.progress = env, agent, params, progress
+        self.lanes = lanes
         self.gamma, self.seed = float(cfg.gamma), int(cfg.seed)
         self.seed_base = int(cfg.eval.seed_base)
         self.rng = np.random.default_rng([self.seed, 0xC1F])
@@ -225,7 +266,7 @@ class _Sampler:
                               self.generator)
         mean, se, _ = true_gains(self.env, self.agent, state, obs, info, packet.mask,
                                  packet.codes, members, p.horizon_slots, self.gamma,
-                                 p.replicates, int(self.rng.integers(2**31)))
+                                 p.replicates, int(self.rng.integers(2**31)), self.lanes)
         for i, n in enumerate(members):
             out.write("/civ", {"sample": self.sampled, "episode": episode, "t": t,
                                "token": int(n), "set_size": len(members),

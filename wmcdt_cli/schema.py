@@ -51,6 +51,7 @@ class CivSchema:
     horizon_slots: int = 40
     sample_prob: float = 0.1
     max_episodes: int = 200
+    batch: int = 64
 
 
 @dataclass

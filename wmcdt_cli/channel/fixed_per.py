@@ -90,5 +90,7 @@ class FixedPerChannel:
         return self._streams.snapshot(), self._bad
 
     def restore(self, snap: tuple) -> None:
+        if self._streams is None:  # a fresh instance restored from another's snapshot
+            self._streams = Streams(0)
         self._streams.restore(snap[0])
         self._bad = snap[1]

@@ -83,6 +83,26 @@ class Agent(Protocol):
             reception: Any = None) -> tuple[Any, np.ndarray, dict]: ...
 
 
+def packet_many(agent, states: list, observations: list[dict]) -> tuple[list, list]:
+    """``packet`` for several independent closed loops: the agent's batched ``packet_many``
+    (one forward pass) where it has one, else one call per loop. Same results either way."""
+    if hasattr(agent, "packet_many"):
+        return agent.packet_many(states, observations)
+    out = [agent.packet(state, obs) for state, obs in zip(states, observations, strict=True)]
+    return [o[0] for o in out], [o[1] for o in out]
+
+
+def act_many(agent, states: list, observations: list[dict], infos: list[dict],
+             receptions: list) -> tuple[list, list[np.ndarray]]:
+    """``act`` for several independent closed loops, batched where the agent can (as
+    :func:`packet_many`); returns the new states and the actions."""
+    if hasattr(agent, "act_many"):
+        return agent.act_many(states, observations, infos, receptions)
+    out = [agent.act(*args) for args in zip(states, observations, infos, receptions,
+                                             strict=True)]
+    return [o[0] for o in out], [o[1] for o in out]
+
+
 class RandomAgent:
     """Uniform actions in [-1, 1]^3, seeded per episode: the floor row of every report."""
 

@@ -158,28 +158,41 @@ class LearnedTokenAgent:
     def packet(self, state: dict, obs: dict):
         """Encode o_t, score the tokens, select within the budget. A policy gate samples its
         choice while training (``explore``) and sends TopM ∩ {p > ½} otherwise."""
-        image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
-        proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
+        states, packets = self.packet_many([state], [obs])
+        return states[0], packets[0]
+
+    @torch.no_grad()
+    def packet_many(self, states: list[dict], observations: list[dict]):
+        """``packet`` for several closed loops, the encoder and scores in one batch."""
+        image = torch.from_numpy(np.stack([np.ascontiguousarray(o["image"])
+                                           for o in observations]))
+        proprio = torch.from_numpy(np.stack([np.asarray(o["proprio"], np.float32)
+                                             for o in observations]))
         codes, scores = self._scores(image, proprio)
+        return states, [self._select(state, codes[i], None if scores is None else scores[i])
+                        for i, state in enumerate(states)]
+
+    def _select(self, state: dict, codes: np.ndarray, scores: np.ndarray | None) -> Packet:
         lengths = self.lengths(codes)
         budget = self.context.budget
         if self.explore and self.selector.learned and not self.selector.counterfactual:
             sampled, mask = sample_selection(scores, lengths, budget, state["rng"])
-            return state, Packet(mask, codes, packet_bits(mask, lengths), sampled)
+            return Packet(mask, codes, packet_bits(mask, lengths), sampled)
         mask = self.selector.select(lengths, budget, state["rng"], scores)
-        return state, Packet(mask, codes, packet_bits(mask, lengths))
+        return Packet(mask, codes, packet_bits(mask, lengths))
 
     def _scores(self, image, proprio) -> tuple[np.ndarray, np.ndarray | None]:
+        """(B, N) codes and scores (None for selectors that need none) of a batch of frames."""
         from .bc import token_scores
 
         encoder = self.model.encoder
         if not self.selector.learned:
             codes, scores = token_scores(encoder, image, proprio, self.selector.needs, 1.0)
-            return codes[0], None if scores is None else scores[0]
+            return codes, scores
         with torch.inference_mode():  # no saliency here, so autograd can be off entirely
             codes, _ = encoder.agent_tokens(image, proprio)
             full = encoder.tokens(encoder.codebook[codes])
-            return codes[0].numpy(), torch.sigmoid(self.model.gate(full))[0].numpy()
+            return codes.numpy(), torch.sigmoid(self.model.gate(full)).numpy()
 
     def server_tokens(self, reception) -> tuple[torch.Tensor, torch.Tensor]:
         """What the server holds after the uplink: (1, N, D) token vectors (zeros where nothing

@@ -117,23 +117,34 @@ class WmcdtAgent(LearnedTokenAgent):
         return {"rng": np.random.default_rng([seed, 0x3C]), "twin": self.model.twin.initial(1),
                 "action": torch.zeros(1, self.model.twin.action_dim)}
 
-    @torch.inference_mode()
     def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
-        tokens, mask = self.server_tokens(reception)
-        twin = self.model.twin
-        noise = torch.randn(1, twin.stoch, generator=self.generator) if self.explore \
-            else torch.zeros(1, twin.stoch)  # evaluation: the posterior mean
-        embed = twin.embed(tokens, mask)
-        belief, _, _ = twin.filter_embedded(state["twin"], state["action"], embed, noise,
+        states, actions = self.act_many([state], [obs], [info], [reception])
+        return states[0], actions[0], {}
+
+    @torch.inference_mode()
+    def act_many(self, states: list[dict], observations: list[dict], infos: list[dict],
+                 receptions: list) -> tuple[list[dict], list[np.ndarray]]:
+        """``act`` for several closed loops in one batch: filter b_t = f(b_{t−1}, a_{t−1},
+        received tokens), then the actor (its mean at evaluation, a sample when exploring)."""
+        served = [self.server_tokens(r) for r in receptions]
+        tokens, mask = torch.cat([t for t, _ in served]), torch.cat([m for _, m in served])
+        twin, b = self.model.twin, len(states)
+        before = TwinState(torch.cat([s["twin"].h for s in states]),
+                           torch.cat([s["twin"].u for s in states]))
+        previous = torch.cat([s["action"] for s in states])
+        noise = torch.randn(b, twin.stoch, generator=self.generator) if self.explore \
+            else torch.zeros(b, twin.stoch)  # evaluation: the posterior mean
+        belief, _, _ = twin.filter_embedded(before, previous, twin.embed(tokens, mask), noise,
                                             with_prior=False)
         feat = belief.features()
         if self.explore:
-            eps = torch.randn(1, 3, generator=self.generator)
-            action, _ = self.model.ac.actor.action(feat, eps)
+            action, _ = self.model.ac.actor.action(feat, torch.randn(b, 3,
+                                                                     generator=self.generator))
         else:
             action, _ = self.model.ac.actor.action(feat, deterministic=True)
-        state = {**state, "twin": TwinState(belief.h, belief.u), "action": action}
-        return state, action[0].numpy().astype(np.float32), {}
+        out = [{**s, "twin": TwinState(belief.h[i:i + 1], belief.u[i:i + 1]),
+                "action": action[i:i + 1]} for i, s in enumerate(states)]
+        return out, [a.numpy().astype(np.float32) for a in action]
 
 
 def selector_bits(agent: WmcdtAgent):
