@@ -248,7 +248,15 @@ def test_claims_table_and_budget_figures_by_hand(tmp_path):
     assert row["p_eta"] == pytest.approx(0.75) and row["paper_eta_gain"] == 33.7
     written = budget_figures(frame, tmp_path)
     assert {p.name for p in written} == {"return.png", "return.pdf", "success.png",
-                                         "success.pdf"}
+                                         "success.pdf", "budgets.md", "budgets.csv",
+                                         "budgets.tex"}
+    points = pl.read_csv(tmp_path / "budgets.csv").sort("method", "budget")
+    # wmcdt: η 30 and 20 per seed → 25 [20, 30]; ppo 20 and 20; success 1.0 vs 0.5
+    assert points["eta"].to_list() == pytest.approx([20.0, 20.0, 25.0, 25.0])
+    assert points["eta_max"].to_list() == pytest.approx([20.0, 20.0, 30.0, 30.0])
+    assert points["success"].to_list() == pytest.approx([0.5, 0.5, 1.0, 1.0])
+    assert "| wmcdt | 64 | 2 | 25 [20, 30] | 100.0 [100.0, 100.0] |" in (
+        tmp_path / "budgets.md").read_text()
     assert budget_figures(frame.filter(pl.col("budget") == 96), tmp_path) == []
 
 

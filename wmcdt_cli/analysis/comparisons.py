@@ -10,13 +10,14 @@ P(WM-CDT > B) is the probability of improvement over seeds (rliable).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import polars as pl
 
 from wmcdt_cli.analysis.plots import pyplot, save
-from wmcdt_cli.analysis.render import TextTable
+from wmcdt_cli.analysis.render import FORMATS, TextTable, write_table
 from wmcdt_cli.analysis.robust import probability_of_improvement_ci
 from wmcdt_cli.analysis.stats import return_per_kbit
 
@@ -112,30 +113,58 @@ def claims_text(table: pl.DataFrame) -> TextTable:
              "intervals resample each method's seeds. P: probability of improvement over seeds.")
 
 
-def budget_figures(final: pl.DataFrame, out_dir: Path) -> list[Path]:
-    """Figs. return and success: η and success rate against the budget, one line per method
-    with its own selector (seed mean, min–max over seeds as the band); needs ≥ 2 budgets."""
-    plt = pyplot()
-
+def _own_rows(final: pl.DataFrame) -> pl.DataFrame:
     seeds = per_seed(final)
     if seeds.height == 0:
-        return []
-    own = seeds.filter(pl.col("selector") == pl.col("method").replace_strict(
+        return seeds
+    return seeds.filter(pl.col("selector") == pl.col("method").replace_strict(
         OWN_SELECTOR, default="policy"))
+
+
+def budget_points(own: pl.DataFrame) -> pl.DataFrame:
+    """Per method and budget: seeds, and η and success as mean with min and max over seeds."""
+    agg = [pl.len().alias("seeds")]
+    for metric in ("eta", "success"):
+        agg += [pl.col(metric).mean(), pl.col(metric).min().alias(f"{metric}_min"),
+                pl.col(metric).max().alias(f"{metric}_max")]
+    return own.group_by(["method", "budget"]).agg(agg).sort(["method", "budget"])
+
+
+def _spread(row: dict, metric: str, scale: float, fmt: str) -> str:
+    cells = [format(scale * row[k], fmt) for k in (metric, f"{metric}_min", f"{metric}_max")]
+    return cells[0] if row["seeds"] < 2 else f"{cells[0]} [{cells[1]}, {cells[2]}]"
+
+
+def budget_table(points: pl.DataFrame) -> TextTable:
+    rows = [[r["method"], str(r["budget"]), str(r["seeds"]), _spread(r, "eta", 1.0, ".3g"),
+             _spread(r, "success", 100.0, ".1f")] for r in points.iter_rows(named=True)]
+    return TextTable(headers=["method", "budget (bit/slot)", "seeds",
+                              "return per kbit [min, max]", "success (%) [min, max]"],
+                     right=[False, True, True, True, True], rows=rows,
+                     note="Each method with its own selector; mean over seeds [min, max].")
+
+
+def budget_figures(final: pl.DataFrame, out_dir: Path,
+                   formats: Iterable[str] = FORMATS) -> list[Path]:
+    """Figs. return and success: η and success rate against the budget, one line per method
+    with its own selector (seed mean, min–max over seeds as the band), and their points as
+    the table ``budgets``; needs ≥ 2 budgets."""
+    plt = pyplot()
+
+    own = _own_rows(final)
     if own.height == 0 or own["budget"].n_unique() < 2:
         return []
-    paths = []
+    points = budget_points(own)
+    paths = write_table(budget_table(points), points, out_dir / "budgets", formats)
     for metric, label, name in (("eta", "return per kbit", "return"),
                                 ("success", "success rate", "success")):
         fig, ax = plt.subplots(figsize=(5.6, 3.8))
-        for method, group in own.group_by("method", maintain_order=True):
-            agg = group.group_by("budget").agg(mean=pl.col(metric).mean(),
-                                               low=pl.col(metric).min(),
-                                               high=pl.col(metric).max()).sort("budget")
-            x = agg["budget"].to_numpy()
-            line, = ax.plot(x, agg["mean"].to_numpy(), marker="o", label=method[0])
-            ax.fill_between(x, agg["low"].to_numpy(), agg["high"].to_numpy(),
-                            color=line.get_color(), alpha=0.15)
+        for method, group in points.group_by("method", maintain_order=True):
+            x = group["budget"].to_numpy()
+            line, = ax.plot(x, group[metric].to_numpy(), marker="o", label=method[0])
+            ax.fill_between(x, group[f"{metric}_min"].to_numpy(),
+                            group[f"{metric}_max"].to_numpy(), color=line.get_color(),
+                            alpha=0.15)
         ax.set(xlabel="bit budget U (bit/slot)", ylabel=label)
         ax.legend(fontsize=8)
         fig.tight_layout()

@@ -124,7 +124,7 @@ def _losses(inputs: Inputs) -> list[Path] | str:
 def _budgets(inputs: Inputs) -> list[Path] | str:
     from wmcdt_cli.analysis.comparisons import budget_figures
 
-    return (budget_figures(inputs.final, inputs.out_dir)
+    return (budget_figures(inputs.final, inputs.out_dir, inputs.formats)
             or "needs final evaluations at two or more budgets, e.g. "
                "`wmcdt eval -m budget=64,96,128,160,192 ...`")
 
