@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
+from scipy import stats
 
 ArrayLike = npt.ArrayLike
 Interval = tuple[float, float, float]
@@ -177,18 +178,11 @@ def kendall_tau(x: ArrayLike, y: ArrayLike) -> float:
     NaN for fewer than 2 points or when either input is constant.
     """
     a, b = _paired(x, y)
-    n = a.size
-    if n < 2:
+    if a.size < 2 or _is_constant(a) or _is_constant(b):
         return math.nan
-    i, j = np.triu_indices(n, k=1)
-    sa, sb = np.sign(a[i] - a[j]), np.sign(b[i] - b[j])
-    n0 = n * (n - 1) // 2
-    n1, n2 = int(np.count_nonzero(sa == 0)), int(np.count_nonzero(sb == 0))
-    if n1 == n0 or n2 == n0:
-        return math.nan
-    # Tied pairs contribute 0 to the product, so its sum is exactly n_c - n_d.
-    s = float(np.dot(sa, sb))
-    return min(1.0, max(-1.0, s / math.sqrt(float(n0 - n1) * float(n0 - n2))))
+    # Knight's O(n log n) algorithm (scipy), not the O(n²) pair count: the bootstrap of a
+    # civ-corr table evaluates it 2,000 times on thousands of pairs.
+    return min(1.0, max(-1.0, float(stats.kendalltau(a, b, variant="b").statistic)))
 
 
 def correlation_ci(
