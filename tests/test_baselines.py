@@ -245,6 +245,7 @@ def test_each_baseline_trains_deterministically(method, runner, tmp_path, monkey
     (["method=ac", "selector=civ"], ["selector civ", "method ac", "selector=policy"]),
     (["method=wmcdt", "selector=policy"], ["selector policy", "method wmcdt"]),
     (["method=ppo", "method.clip=0"], ["clip"]),
+    (["method=ac", "method.gate_start_steps=-1"], ["gate_start_steps"]),
     (["method=mbpo", "method.elites=9"], ["elites"]),
     (["method=ac_rrl", "+method.horizon=3"], ["no parameter", "horizon"]),
 ])
@@ -271,3 +272,14 @@ def test_the_policy_gate_sends_its_expected_count_at_evaluation():
     np.testing.assert_array_equal(np.flatnonzero(mask), [0, 2])
     capped = Selector("policy").select(lengths, 8, np.random.default_rng(0), np.ones(8))
     assert capped.sum() == 1  # and never more than the budget
+
+
+def test_on_policy_gate_trains_only_after_gate_start_steps(runner, runs_root):
+    # rollouts of 32 slots: the updates at 32, 64 and 96 env steps hold only slots before the
+    # gate starts (its log-probability and entropy are masked out); those from 160 on none
+    trained = runner.invoke(app, ["train", *settings("ac"), "method.gate_start_steps=100"])
+    assert trained.exit_code == 0, trained.output
+    updates = [r for r in records(run_dir(runs_root, "ac"))["/train"] if "train/gate_entropy" in r]
+    before = [r["train/gate_entropy"] for r in updates if r["env_steps"] <= 96]
+    after = [r["train/gate_entropy"] for r in updates if r["env_steps"] >= 160]
+    assert before and after and all(h == 0.0 for h in before) and all(h > 1.0 for h in after)
