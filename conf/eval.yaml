@@ -28,7 +28,7 @@ pretrain:                  # stage 1 of Algorithm 1, shared by every method that
   held_out_fraction: 0.1
 runs_root: ${oc.env:WMCDT_RUNS_ROOT,runs}
 run_dir: ${runs_root}/${experiment_name}/${method.label}/budget=${budget}/seed=${seed}
-force: false               # overwrite an existing eval log in the run directory
+force: false               # eval: replace an existing eval log; train: start over (the old run moved aside)
 eval:
   episodes: 20
   # Episode i is played on env seed seed_base + i for every method, budget and seed, so that

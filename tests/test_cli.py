@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import polars as pl
 import pytest
 
 from wmcdt_cli.cli import app
@@ -92,6 +93,20 @@ def test_overrides_reach_the_config(runner, runs_root):
     assert result.exit_code == 0, result.output
     text = (runs_root / "default/random/budget=96/seed=3/config.yaml").read_text()
     assert "n_obstacles: 5" in text
+
+
+@pytest.mark.slow
+def test_multirun_sweep_with_submitit_local_launcher(runner, runs_root):
+    # submitit runs each job in a process of its own, as on a cluster node
+    result = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
+                    "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    assert result.exit_code == 0, result.output
+    for budget in (64, 96):
+        log = runs_root / f"default/random/budget={budget}/seed=0/eval-budget={budget}.mcap"
+        assert read_topics(log).complete
+    again = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
+                   "hydra/launcher=submitit_local")
+    assert again.exit_code == 0, again.output  # a re-run finds the finished jobs
 
 
 @pytest.mark.slow
@@ -196,7 +211,9 @@ def test_python_dash_m_entry_point(tmp_path):
 
 
 @pytest.mark.slow
-def test_killed_eval_leaves_a_truncated_log_that_report_names(runner, runs_root, tmp_path):
+def test_killed_eval_leaves_a_truncated_log_that_report_names_and_skips(runner, runs_root,
+                                                                        tmp_path):
+    assert invoke(runner, "eval", "--episodes", "2", "method=oracle").exit_code == 0
     log = runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "wmcdt_cli", "eval", "--episodes", "100000", "method=random"],
@@ -212,8 +229,9 @@ def test_killed_eval_leaves_a_truncated_log_that_report_names(runner, runs_root,
     result = invoke(runner, "report", str(runs_root), "--out", str(tmp_path / "rep"))
     assert result.exit_code == 0, result.output
     assert "truncated" in result.output and "eval-budget=96.mcap" in result.output
-    csv = (tmp_path / "rep/report.csv").read_text()
-    assert f",{len(recovered.records['/episode'])}," in csv  # the recovered episodes count
+    assert "skipped" in result.output
+    methods = pl.read_csv(tmp_path / "rep/report.csv")["method"].to_list()
+    assert methods == ["oracle"]  # the killed run's recovered episodes are not mixed in
     assert_one_line_error(invoke(runner, "eval", "--episodes", "100000", "method=random"),
                           "incomplete")
 

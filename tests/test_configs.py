@@ -34,10 +34,16 @@ def test_registries_match_config_groups():
 
 def test_launcher_presets_compose():
     with config_context():
-        for launcher in ("basic", "joblib", "joblib_local"):
+        for launcher in ("basic", "joblib", "joblib_local", "submitit_local", "submitit_slurm",
+                         "slurm"):
             cfg = compose(config_name="eval", overrides=[f"hydra/launcher={launcher}"],
                           return_hydra_config=True)
             assert cfg.hydra.launcher._target_
+        slurm = compose(config_name="eval", overrides=["hydra/launcher=slurm",
+                                                       "hydra.launcher.partition=cpu"],
+                        return_hydra_config=True).hydra.launcher
+        assert (slurm.partition, slurm.cpus_per_task, slurm.gpus_per_node) == ("cpu", 1, 0)
+        assert slurm.array_parallelism == 64 and slurm.timeout_min == 1440
 
 
 def test_run_dir_layout_and_report_config():

@@ -144,6 +144,9 @@ def train_command(
     ctx: typer.Context,
     budget: Annotated[int | None, typer.Option(help="Per-slot uplink budget U_t in bits.")] = None,
     steps: Annotated[int | None, typer.Option(help="Env steps to train for.")] = None,
+    force: Annotated[bool, typer.Option(
+        help="Start over: an existing run directory is moved aside to .<seed=…>.replaced-<k> "
+             "next to it, never deleted.")] = False,
 ) -> None:
     """Train a learned method ([bold]method=wmcdt[/] by default), resuming its checkpoint."""
     from .train import train_preflight
@@ -158,6 +161,8 @@ def train_command(
             if steps < 1:
                 raise UserError(f"--steps {steps}; train for at least 1 env step")
             overrides.append(f"train.env_steps={steps}")
+        if force:
+            overrides.append("force=true")
         for cfg in compose_checked("eval", overrides):
             train_preflight(cfg, Path(cfg.run_dir))
     except UserError as exc:

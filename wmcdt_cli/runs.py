@@ -64,6 +64,16 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> Path:
     return path
 
 
+def set_aside(run_dir: Path) -> Path:
+    """Move ``run_dir`` to the first free ``.<name>.replaced-<k>`` beside it and return that
+    path: hidden, so that ``wmcdt report`` does not read it, and never deleted."""
+    k = 1
+    while (target := run_dir.with_name(f".{run_dir.name}.replaced-{k}")).exists():
+        k += 1
+    run_dir.rename(target)
+    return target
+
+
 def _first_difference(old, new, prefix: str = "") -> str | None:
     if isinstance(old, dict) and isinstance(new, dict):
         # A component's ``name`` first: "channel.name: 'uav_fading' -> 'fixed_per'" says more

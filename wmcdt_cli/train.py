@@ -30,7 +30,7 @@ from .loop import EpisodeSpec, run_episode
 from .methods import TRAINABLE
 from .methods.learned import CHECKPOINT, WEIGHTS, NonFiniteLoss
 from .runlog import McapSink, RunLog
-from .runs import check_run_dir, check_writable, claim_run_dir
+from .runs import check_run_dir, check_writable, claim_run_dir, set_aside
 from .world import UAVWorldEnv
 
 
@@ -63,6 +63,8 @@ def train_preflight(cfg: DictConfig, run_dir: Path):
         raise UserError(f"train.eval_episodes={t.eval_episodes}; give 0 or more")
     components = build_components(cfg, run_dir)
     check_writable(run_dir)
+    if bool(cfg.force):  # the run starts over; train() moves the old one aside first
+        return components, None
     check_run_dir(run_dir, cfg, force=False)
     path = run_dir / CHECKPOINT
     return components, _load_checkpoint(path) if path.exists() else None
@@ -295,6 +297,8 @@ def _plain(node):
 def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResult:
     """Train with ``train.threads`` torch threads (restored afterwards: results depend on the
     thread count, and the caller's process may go on to other work)."""
+    if bool(cfg.force) and run_dir.is_dir() and any(run_dir.iterdir()):
+        log(f"--force: the previous run moved to {set_aside(run_dir)}")
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.train.threads)))
     try:

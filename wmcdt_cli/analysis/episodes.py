@@ -31,7 +31,8 @@ def find_logs(paths: Iterable[Path]) -> list[Path]:
     """Return the ``.mcap`` files named by ``paths``, sorted and without duplicates.
 
     A file is taken as given; a directory is scanned recursively, skipping any ``report/``
-    directory below it, since that is where reports are written.
+    directory below it (reports are written there) and hidden directories (runs that
+    ``wmcdt train --force`` moved aside).
     """
     found: set[Path] = set()
     for path in map(Path, paths):
@@ -39,7 +40,9 @@ def find_logs(paths: Iterable[Path]) -> list[Path]:
             found.update(
                 log
                 for log in path.rglob("*.mcap")
-                if log.is_file() and REPORT_DIR not in log.relative_to(path).parts[:-1]
+                if log.is_file() and not any(
+                    part == REPORT_DIR or part.startswith(".")
+                    for part in log.relative_to(path).parts[:-1])
             )
         else:
             found.add(path)
