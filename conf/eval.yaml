@@ -10,6 +10,7 @@ defaults:
   - twin: default
   - method: oracle        # after selector: a method may choose its own default selector
   - experiment: default
+  - scale: default         # after the experiment: sizes its sweep (laptop, workstation, paper)
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
 
@@ -50,6 +51,7 @@ train:                     # `wmcdt train` (learned methods); the CPU preset: ab
   eval_episodes: 10        # on env seeds eval.seed_base + i, at the run's budget
   checkpoint_every: 25000
   threads: 1               # torch threads of one training process
+  final_eval: false        # then `wmcdt eval` it: eval.episodes into eval-budget=<U>.mcap (presets turn it on)
 progress: true
 
 hydra:

@@ -132,11 +132,29 @@ def _train_task(cfg: DictConfig) -> None:
     if result.finished_before:
         out.print(f"{run_dir} already holds this run, trained for {result.env_steps} env steps; "
                   "raise train.env_steps to continue it", soft_wrap=True)
+        if bool(cfg.train.final_eval):  # e.g. a sweep re-run after a kill during the final eval
+            _final_evaluation(cfg, run_dir, title, console, out)
         return
     if result.last_eval:
         print_summary(out, f"{title} · eval after {result.env_steps} env steps",
                       result.last_eval)
     out.print(f"checkpoint: {run_dir / 'checkpoint.pt'}", soft_wrap=True)
+    if bool(cfg.train.final_eval) and result.env_steps >= int(cfg.train.env_steps):
+        _final_evaluation(cfg, run_dir, title, console, out)
+
+
+def _final_evaluation(cfg: DictConfig, run_dir: Path, title: str, console, out) -> None:
+    """``train.final_eval``: the finished run's ``wmcdt eval`` (reused when already done)."""
+    from .evaluate import evaluate
+    from .progress import print_summary
+
+    try:
+        result = evaluate(cfg, run_dir, None, log=console.print)
+    except UserError as exc:
+        fail(str(exc))
+    print_summary(out, f"{title} · final evaluation, {len(result.episodes)} episodes",
+                  result.episodes)
+    out.print(f"log: {result.log_path}", soft_wrap=True)
 
 
 @app.command("train", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
@@ -149,11 +167,14 @@ def train_command(
              "next to it, never deleted.")] = False,
 ) -> None:
     """Train a learned method ([bold]method=wmcdt[/] by default), resuming its checkpoint."""
+    from .methods import TRAINABLE
     from .train import train_preflight
 
     try:
         flags, overrides = split_args(list(ctx.args))
-        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides) and \
+                compose_checked("eval", overrides)[0].method.name not in TRAINABLE:
+            # WM-CDT unless the command or its experiment preset (its sweep) names a method
             overrides.insert(0, "method=wmcdt")
         if budget is not None:
             overrides.append(f"budget={budget}")

@@ -140,8 +140,8 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
     """Run ``cfg.eval.episodes`` episodes into ``run_dir/eval-budget=<U>.mcap``.
 
     ``progress`` is an optional extra log sink (the CLI's progress bar). A new log is written
-    in place, so a killed evaluation leaves a truncated file that ``report`` names and still
-    reduces; with ``force`` the new log goes to a temporary file that replaces the old one only
+    in place, so a killed evaluation leaves a truncated file that ``report`` names and
+    skips; with ``force`` the new log goes to a temporary file that replaces the old one only
     once it is complete.
     """
     world, agent, channel = preflight(cfg, run_dir)

@@ -12,7 +12,7 @@ from .errors import UserError
 
 # Keys that may differ between two commands sharing a run directory (``train`` holds loop
 # settings only, so a finished run can be continued with more env steps).
-VOLATILE_KEYS = ("eval", "force", "progress", "run_dir", "runs_root", "train")
+VOLATILE_KEYS = ("eval", "force", "progress", "run_dir", "runs_root", "scale_name", "train")
 
 
 def stored_identity(cfg: dict) -> dict:

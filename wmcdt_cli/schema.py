@@ -42,6 +42,7 @@ class TrainLoopSchema:
     eval_episodes: int = 10
     checkpoint_every: int = 25_000
     threads: int = 1
+    final_eval: bool = False
 
 
 @dataclass
@@ -57,6 +58,7 @@ class CivSchema:
 @dataclass
 class EvalSchema:
     experiment_name: str = MISSING
+    scale_name: str = "default"
     budget: int = MISSING
     seed: int = MISSING
     gamma: float = MISSING

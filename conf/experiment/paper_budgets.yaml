@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Figs. return and success and the gains of Sec. V-C: the five trained methods at the five
+# bit budgets. `wmcdt train -m experiment=paper_budgets scale=laptop hydra/launcher=joblib_local`
+# then `wmcdt report runs/paper_budgets` (docs/reproduce.md).
+defaults:
+  - override /method: wmcdt
+experiment_name: paper_budgets
+train:
+  final_eval: true           # each job ends with its `wmcdt eval` (eval-budget=<U>.mcap)
+hydra:
+  sweeper:
+    params:
+      method: wmcdt,ac_rrl,mbpo,ac,ppo
+      budget: 64,96,128,160,192
