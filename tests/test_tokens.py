@@ -47,6 +47,27 @@ def test_encoder_artifact_is_found_again_and_rebuilt_for_another_config(tmp_path
     assert lengths.shape == (256,) and np.sum(2.0 ** -lengths.astype(float)) <= 1 + 1e-12
 
 
+def _build_in_another_process(root, queue):
+    artifact = pretrained_encoder(WORLD, {"name": "default", "variant": "td"},
+                                  {"transitions": 400, "steps": 3}, 0, 0.99, root)
+    queue.put(artifact.built)
+
+
+def test_parallel_jobs_needing_one_encoder_build_it_once(tmp_path):
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # as joblib's and submitit's workers start
+    queue = context.Queue()
+    jobs = [context.Process(target=_build_in_another_process, args=(tmp_path, queue))
+            for _ in range(2)]
+    for job in jobs:
+        job.start()
+    for job in jobs:
+        job.join(timeout=300)
+    assert [job.exitcode for job in jobs] == [0, 0]
+    assert sorted([queue.get(timeout=5), queue.get(timeout=5)]) == [False, True]
+
+
 def test_encoder_pretraining_is_deterministic(tmp_path):
     encoder, pretrain = {"name": "default"}, {"transitions": 400, "steps": 3}
     a = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path / "a").model

@@ -5,9 +5,12 @@ produced them, so that the same config finds the artifact again and a different 
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -28,3 +31,21 @@ def write_identity(directory: Path, identity: dict[str, Any]) -> None:
     tmp = directory / "identity.json.tmp"
     tmp.write_text(json.dumps(identity, sort_keys=True, indent=2, default=str))
     os.replace(tmp, directory / "identity.json")
+
+
+@contextmanager
+def artifact_lock(directory: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the artifact at ``directory`` (a ``<key>.lock`` file beside it).
+
+    Parallel jobs of a sweep often need the same artifact (every budget of one seed shares its
+    encoder): the first builds it while the others wait here, then find it built. ``flock``
+    works between processes of one machine and on most local and cluster file systems; on
+    an NFS mount without lock support, build the artifacts first with one job.
+    """
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    with open(directory.with_name(directory.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from . import __version__
-from .artifacts import artifact_dir, write_identity
+from .artifacts import artifact_dir, artifact_lock, write_identity
 from .semantics import (
     SemanticEncoder,
     collect_exploration_data,
@@ -71,10 +71,17 @@ def pretrained_encoder(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, s
     """The stage-1 encoder for these configs: loaded if built before, else built and saved."""
     identity = encoder_identity(world_cfg, encoder_cfg, pretrain_cfg, seed, gamma)
     directory = artifact_dir(runs_root, "encoder", identity)
-    if (directory / "encoder.pt").is_file():
-        model, _ = load_encoder(directory / "encoder.pt")
-        return EncoderArtifact(model.eval(), directory,
-                               np.load(directory / "code_lengths.npy"), built=False)
+    with artifact_lock(directory):  # a parallel job building the same artifact finishes first
+        if (directory / "encoder.pt").is_file():
+            model, _ = load_encoder(directory / "encoder.pt")
+            return EncoderArtifact(model.eval(), directory,
+                                   np.load(directory / "code_lengths.npy"), built=False)
+        return _build(directory, identity, world_cfg, encoder_cfg, pretrain_cfg, seed, gamma,
+                      log)
+
+
+def _build(directory: Path, identity: dict, world_cfg: dict, encoder_cfg: dict,
+           pretrain_cfg: dict, seed: int, gamma: float, log) -> EncoderArtifact:
     params = encoder_params_from_dict(encoder_cfg)
     settings = PretrainParams(**pretrain_cfg)
     env = UAVWorldEnv(world_params_from_dict(world_cfg))
