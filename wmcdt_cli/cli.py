@@ -328,6 +328,19 @@ def channel_map_command(ctx: typer.Context) -> None:
     run_hydra("channel_map", _channel_map_task, [*flags, *overrides], prog="wmcdt channel-map")
 
 
+def _split_targets(targets: list[str]) -> tuple[list[Path], list[str]]:
+    """`wmcdt report`'s arguments: existing paths, then key=value overrides."""
+    paths, overrides = [], []
+    for item in targets:
+        if Path(item).exists():
+            paths.append(Path(item))
+        elif "=" in item:
+            overrides.append(item)
+        else:
+            raise UserError(f"{item} does not exist; pass run directories or .mcap files")
+    return paths, overrides
+
+
 @app.command("report", context_settings=HYDRA_ARGS, epilog=OVERRIDES_HELP)
 def report_command(
     targets: Annotated[
@@ -350,14 +363,7 @@ def report_command(
     from .analysis import parse_formats, write_report
 
     try:
-        paths, overrides = [], []
-        for item in targets or []:
-            if Path(item).exists():
-                paths.append(Path(item))
-            elif "=" in item:
-                overrides.append(item)
-            else:
-                raise UserError(f"{item} does not exist; pass run directories or .mcap files")
+        paths, overrides = _split_targets(targets or [])
         try:
             chosen = parse_formats(formats)
         except ValueError as exc:
