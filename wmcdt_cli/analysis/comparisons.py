@@ -90,7 +90,7 @@ def claims_table(final: pl.DataFrame, reps: int = 2000) -> pl.DataFrame:
 
 def _gain(row: dict, name: str) -> str:
     if not np.isfinite(row[f"{name}_gain"]):
-        return "— (baseline mean ≤ 0)"
+        return "— (undefined: the baseline's mean ≤ 0, or a seed of either sent no bits)"
     return (f"{row[f'{name}_gain']:+.1f} % [{row[f'{name}_low']:+.1f}, "
             f"{row[f'{name}_high']:+.1f}]")
 
