@@ -172,10 +172,12 @@ def train_command(
 
     try:
         flags, overrides = split_args(list(ctx.args))
-        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides) and \
-                compose_checked("eval", overrides)[0].method.name not in TRAINABLE:
-            # WM-CDT unless the command or its experiment preset (its sweep) names a method
-            overrides.insert(0, "method=wmcdt")
+        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+            # WM-CDT unless the command or its experiment preset (its sweep) names a method;
+            # only the preset can change the default, so compose it alone to find out
+            presets = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") == "experiment"]
+            if compose_checked("eval", presets)[0].method.name not in TRAINABLE:
+                overrides.insert(0, "method=wmcdt")
         if budget is not None:
             overrides.append(f"budget={budget}")
         if steps is not None:
