@@ -96,27 +96,20 @@ def test_overrides_reach_the_config(runner, runs_root):
 
 
 @pytest.mark.slow
-def test_multirun_sweep_with_submitit_local_launcher(runner, runs_root):
+@pytest.mark.parametrize("launcher", [
+    ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
     # submitit runs each job in a process of its own, as on a cluster node
-    result = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
-                    "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
+])
+def test_multirun_sweep_with_a_real_launcher(launcher, runner, runs_root):
+    sweep = ["eval", "--episodes", "1", "method=random", "-m", "budget=64,96", *launcher]
+    result = invoke(runner, *sweep)
     assert result.exit_code == 0, result.output
     for budget in (64, 96):
         log = runs_root / f"default/random/budget={budget}/seed=0/eval-budget={budget}.mcap"
         assert read_topics(log).complete
-    again = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
-                   "hydra/launcher=submitit_local")
+    again = invoke(runner, *sweep)
     assert again.exit_code == 0, again.output  # a re-run finds the finished jobs
-
-
-@pytest.mark.slow
-def test_multirun_sweep_with_joblib_launcher(runner, runs_root):
-    result = invoke(runner, "eval", "--episodes", "1", "method=random", "-m", "budget=64,96",
-                    "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
-    assert result.exit_code == 0, result.output
-    for budget in (64, 96):
-        log = runs_root / f"default/random/budget={budget}/seed=0/eval-budget={budget}.mcap"
-        assert read_topics(log).complete
 
 
 def test_report_reduces_the_eval_logs(runner, runs_root, tmp_path):

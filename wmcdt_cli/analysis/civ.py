@@ -14,12 +14,11 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from wmcdt_cli.analysis.episodes import load_logs
 from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.analysis.render import FORMATS, TextTable, markdown, write_table
 from wmcdt_cli.analysis.robust import correlation_ci, fit_line, kendall_tau, pearson, spearman
-from wmcdt_cli.runlog import read_topics
 
-CIV_TOPIC = "/civ"
 METRICS = ("civ", "myopic_voi", "saliency", "confidence")
 LABELS = {"civ": "CIV (twin, H slots)", "myopic_voi": "myopic VoI (H = 1)",
           "saliency": "saliency ‖∂Ω/∂z_n‖", "confidence": "confidence"}
@@ -29,15 +28,9 @@ RETURN_UNITS = ("civ", "myopic_voi")
 
 def load_civ(files: Iterable[Path]) -> tuple[pl.DataFrame, list[str]]:
     """Every ``/civ`` record of ``files`` (with a ``file`` column) and one line per damaged
-    file; a damaged file's records are left out entirely, never mixed in."""
-    rows, problems = [], []
-    for file in files:
-        log = read_topics(file, [CIV_TOPIC])
-        if not log.complete:
-            problems.append(f"{log.problem} (its /civ records are skipped)")
-            continue
-        rows.extend({**r, "file": str(file)} for r in log.records[CIV_TOPIC])
-    return pl.DataFrame(rows) if rows else pl.DataFrame(), problems
+    file; a damaged file's records are left out entirely, never mixed in (``load_logs``)."""
+    logs = load_logs(files)
+    return logs.civ, logs.problems
 
 
 def civ_table(pairs: pl.DataFrame, reps: int = 2000, level: float = 0.95,
