@@ -7,7 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wmcdt_cli.selection import Selector, fit_budget, max_tokens, packet_bits
+from wmcdt_cli.selection import (
+    Selector,
+    fit_budget,
+    fit_budget_many,
+    max_tokens,
+    packet_bits,
+    sample_selection,
+    sample_selections,
+)
 
 N = 32
 lengths_st = st.lists(st.integers(1, 24), min_size=N, max_size=N).map(np.array)
@@ -33,6 +41,40 @@ def test_fit_budget_is_greedy_by_priority(priority, lengths, budget):
         fits = lengths[n] <= room
         assert bool(mask[n]) == fits  # taken exactly when it fits at its turn
         room -= lengths[n] * fits
+
+
+rows_st = st.integers(1, 6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(rows=rows_st, seed=st.integers(0, 2**31), budget=st.integers(-8, 400),
+       header=st.integers(0, 16), equal=st.booleans())
+def test_fit_budget_many_equals_fit_budget_row_by_row(rows, seed, budget, header, equal):
+    rng = np.random.default_rng(seed)
+    priority = rng.choice([-np.inf, 0.5, 0.25], (rows, N)) if seed % 3 == 0 else \
+        np.where(rng.random((rows, N)) < 0.3, -np.inf, rng.random((rows, N)))  # ties, −inf
+    lengths = np.full(N, 8) if equal else rng.integers(1, 24, N)
+    budgets = budget + rng.integers(0, 50, rows)  # a budget per row
+    many = fit_budget_many(priority, lengths, budgets, header)
+    single = np.stack([fit_budget(p, lengths, int(b), header)
+                       for p, b in zip(priority, budgets, strict=True)])
+    np.testing.assert_array_equal(many, single)
+    np.testing.assert_array_equal(fit_budget_many(priority, lengths, budget, header),
+                                  np.stack([fit_budget(p, lengths, budget, header)
+                                            for p in priority]))
+
+
+@settings(max_examples=100, deadline=None)
+@given(rows=rows_st, seed=st.integers(0, 2**31), budget=st.integers(0, 300))
+def test_sample_selections_draw_what_row_by_row_sampling_draws(rows, seed, budget):
+    probs = np.random.default_rng(seed).random((rows, N))
+    lengths = np.full(N, 8)
+    one, many = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
+    pairs = [sample_selection(p, lengths, budget, one) for p in probs]
+    sampled, masks = sample_selections(probs, lengths, budget, many)
+    np.testing.assert_array_equal(sampled, np.stack([s for s, _ in pairs]))
+    np.testing.assert_array_equal(masks, np.stack([m for _, m in pairs]))
+    assert one.random() == many.random()  # and the stream continues in the same place
 
 
 @settings(max_examples=200, deadline=None)

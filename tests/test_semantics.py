@@ -25,6 +25,7 @@ from wmcdt_cli.semantics import (
     load_encoder,
     make_batch,
     monte_carlo_returns,
+    nearest_codes,
     saliency,
     save_encoder,
     smoothed_probabilities,
@@ -313,6 +314,18 @@ def test_saliency_equals_finite_differences_on_a_tiny_model():
             step[index] = h
             grad[index] = ((model.value(z + step) - model.value(z - step)) / (2 * h))[index[0]]
     torch.testing.assert_close(scores, grad.norm(dim=-1), atol=1e-7, rtol=1e-6)
+
+
+def test_nearest_codes_is_the_first_nearest_code_even_with_duplicates():
+    g = torch.Generator().manual_seed(0)
+    codebook = torch.randn(256, 64, generator=g)
+    codebook[200] = codebook[7]  # a duplicate: both are nearest, the lower index wins
+    z = torch.randn(8, 32, 64, generator=g)
+    z[0, :3] = codebook[torch.tensor([3, 7, 200])]
+    codes = nearest_codes(z, codebook)
+    brute = ((z[..., None, :] - codebook) ** 2).sum(-1).argmin(-1)
+    assert codes.tolist()[0][:3] == [3, 7, 7]
+    assert (codes == brute).float().mean() > 0.99  # the expanded form may round a near-tie
 
 
 def test_confidence_range_and_exact_code():

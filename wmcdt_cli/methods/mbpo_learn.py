@@ -17,7 +17,7 @@ from ..control.sac import (
     soft_q_target,
     temperature_loss,
 )
-from ..selection import bernoulli_log_prob, sample_selection
+from ..selection import bernoulli_log_prob, sample_selections
 from ..semantics import nearest_codes
 from .learned import NonFiniteLoss, PriceTracker
 from .mbpo import pooled_embedding
@@ -236,9 +236,8 @@ class MbpoLearner:
         with torch.no_grad():
             full = enc.tokens(enc.codebook[real.pop("codes")])
             probs = torch.sigmoid(self.model.gate(full)).numpy()
-        mask = torch.from_numpy(np.stack([sample_selection(q, agent.fixed, agent.context.budget,
-                                                           self.rng)[1] for q in probs])
-                                .astype(np.float32))
+        _, sent = sample_selections(probs, agent.fixed, agent.context.budget, self.rng)
+        mask = torch.from_numpy(sent.astype(np.float32))
         real["z"] = pooled_embedding(full * mask.unsqueeze(-1), mask)
         return real
 
@@ -286,10 +285,9 @@ class MbpoLearner:
             full = enc.tokens(enc.codebook[codes])  # (B, N, D)
         logits = m.gate(full)
         probs = torch.sigmoid(logits).detach().numpy()
-        pairs = [sample_selection(probs[i], agent.fixed, agent.context.budget, self.rng)
-                 for i in range(len(probs)) for _ in range(p.gate_samples)]
-        sampled = torch.from_numpy(np.stack([s for s, _ in pairs]).astype(np.float32))
-        mask = torch.from_numpy(np.stack([k for _, k in pairs]).astype(np.float32))
+        draws = sample_selections(np.repeat(probs, p.gate_samples, axis=0), agent.fixed,
+                                  agent.context.budget, self.rng)
+        sampled, mask = (torch.from_numpy(x.astype(np.float32)) for x in draws)
         rep = full.repeat_interleave(p.gate_samples, dim=0)
         with torch.no_grad():
             z = pooled_embedding(rep * mask.unsqueeze(-1), mask)

@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..selection import fit_budget, gate_priority, reverse_prune, twin_returns
+from ..selection import fit_budget_many, gate_priority, reverse_prune, twin_returns
 from ..semantics import encoder_loss, nearest_codes
 from ..twin import TwinState, observe, open_loop_errors, training_masks, twin_loss
 from .learned import NonFiniteLoss, PriceTracker
@@ -222,8 +222,8 @@ class WmcdtLearner:
         full = batch["full"]
         probs = torch.sigmoid(self.model.gate(full)).numpy()
         agent, budget = self.agent, self.agent.context.budget
-        sent = np.stack([[fit_budget(gate_priority(p), agent.fixed, budget) for p in row]
-                         for row in probs]).astype(np.float32)
+        sent = fit_budget_many(gate_priority(probs.reshape(-1, probs.shape[-1])), agent.fixed,
+                               budget).reshape(probs.shape).astype(np.float32)
         sent *= ~batch["raw"]["lost"][..., None]
         mask = torch.from_numpy(sent)
         _, _, _, before = observe(self.model.twin, full * mask.unsqueeze(-1), mask,
@@ -234,7 +234,7 @@ class WmcdtLearner:
         agent, twin, actor = self.agent, self.model.twin, self.model.ac.actor
         kind, budget = agent.selector.kind, agent.context.budget
         codes_lengths = np.stack([agent.fixed] * len(probs))
-        initial = np.stack([fit_budget(p, agent.fixed, budget) for p in probs])
+        initial = fit_budget_many(probs, agent.fixed, budget)
         if kind == "no_civ":
             return self._saliency_targets(full, state, prev, initial), np.full(probs.shape, np.nan)
         myopic = kind == "myopic_voi"  # the one-slot value of information: no bootstrap
@@ -259,8 +259,8 @@ class WmcdtLearner:
             (grad,) = torch.autograd.grad(critic(belief.features()).sum(), tokens)
         score = grad.norm(dim=-1).numpy()
         count = initial.sum(1)
-        return np.stack([fit_budget(s, self.agent.fixed, int(c) * int(self.agent.fixed[0]))
-                         for s, c in zip(score, count, strict=True)])
+        return fit_budget_many(score, self.agent.fixed, count.astype(np.int64) *
+                               int(self.agent.fixed[0]))
 
     # ---- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -47,3 +47,27 @@ def fit_budget(priority: np.ndarray, lengths: np.ndarray, budget_bits: int,
         room -= int(lengths[n])
         count += 1
     return mask
+
+
+def fit_budget_many(priority: np.ndarray, lengths: np.ndarray, budget_bits,
+                    header_bits: int = 0) -> np.ndarray:
+    """``fit_budget`` for K rankings at once: (K, N) priorities, (N,) or (K, N) lengths, a
+    budget per row or one for all → (K, N) int8 masks, each equal to its row's ``fit_budget``.
+
+    The greedy pass walks the N ranks with all rows in step; a row that is full or out of
+    room takes nothing more, which is what ``fit_budget``'s early exit does.
+    """
+    priority = np.asarray(priority, dtype=np.float64)
+    k, n = priority.shape
+    lengths = np.broadcast_to(np.asarray(lengths, dtype=np.int64), (k, n))
+    room = np.broadcast_to(np.asarray(budget_bits, np.int64) - header_bits, (k,)).copy()
+    position = np.broadcast_to(np.arange(n), (k, n))
+    order = np.lexsort((position, -priority), axis=-1)
+    rows, mask = np.arange(k), np.zeros((k, n), np.int8)
+    for rank in range(n):
+        col = order[:, rank]
+        length = lengths[rows, col]
+        take = (room > 0) & (priority[rows, col] != -np.inf) & (length <= room)
+        mask[rows, col] = take
+        room -= np.where(take, length, 0)
+    return mask

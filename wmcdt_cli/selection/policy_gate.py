@@ -19,7 +19,7 @@ import numpy as np
 import torch.nn.functional as F
 from torch import Tensor
 
-from .budget import fit_budget
+from .budget import fit_budget, fit_budget_many
 
 KIND = "policy"
 DESCRIPTION = "the gate's Bernoulli choices truncated to the budget, trained by the method's " \
@@ -34,6 +34,18 @@ def sample_selection(probabilities: np.ndarray, lengths: np.ndarray, budget_bits
     sampled = (rng.random(p.shape[0]) < p).astype(np.int8)
     order = np.where(sampled == 1, rng.random(p.shape[0]), -np.inf)
     return sampled, fit_budget(order, lengths, budget_bits)
+
+
+def sample_selections(probabilities: np.ndarray, lengths: np.ndarray, budget_bits: int,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``sample_selection`` for the K rows of (K, N) ``probabilities`` in one pass: (K, N)
+    samples and masks, with the same draws as K calls in row order (each call takes N uniforms
+    for b, then N for the order, and ``Generator.random`` fills an array in that order)."""
+    p = np.asarray(probabilities, np.float64)
+    draws = rng.random((p.shape[0], 2, p.shape[1]))
+    sampled = (draws[:, 0] < p).astype(np.int8)
+    order = np.where(sampled == 1, draws[:, 1], -np.inf)
+    return sampled, fit_budget_many(order, lengths, budget_bits)
 
 
 def expected_count_topk(probabilities: np.ndarray, lengths: np.ndarray, budget_bits: int,

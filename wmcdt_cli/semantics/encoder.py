@@ -112,9 +112,11 @@ class SemanticEncoder(nn.Module):
     def encode(self, image: Tensor, proprio: Tensor) -> Tensor:
         """z_e = f_ω(o_t) (paper eq. for z_t): (B, H, W, 3) uint8, (B, P) → (B, N, D), bounded."""
         p = self.params
-        x = image.to(torch.float32) / 255.0
-        for stage, k in zip(self.stages, p.cnn_patch_sizes, strict=True):
-            x = F.elu(stage(space_to_depth(x, k)))
+        # Cells are cut from the uint8 frame: a quarter of the bytes for the permuting copy,
+        # and the same values, since the scaling is elementwise.
+        x = space_to_depth(image, p.cnn_patch_sizes[0]).to(torch.float32) / 255.0
+        for i, (stage, k) in enumerate(zip(self.stages, p.cnn_patch_sizes, strict=True)):
+            x = F.elu(stage(x if i == 0 else space_to_depth(x, k)))
         x = self.token_proj(x.reshape(x.shape[0], p.num_tokens, -1))
         gamma = self.film(proprio / self.proprio_scale).unsqueeze(1)
         return F.layer_norm(x * (1 + gamma), (p.token_dim,))

@@ -70,6 +70,11 @@ def kl_terms(prior: Gaussian, post: Gaussian, free_nats: float, stochastic: bool
     return dyn.clamp(min=free_nats), rep.clamp(min=free_nats)
 
 
+def stacked(dists: list[Gaussian]) -> Gaussian:
+    """T per-slot (B, d) Gaussians as one (B, T, d): the KL terms in one call, not T."""
+    return Gaussian(torch.stack([g.mean for g in dists], 1), torch.stack([g.std for g in dists], 1))
+
+
 def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float], tuple]:
     """The negative ELBO of paper eq. (losswm) on a (B, T) batch.
 
@@ -100,9 +105,8 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     if twin.stoch:
         stochastic = p.latent == "stochastic"
         free = p.free_nats if stochastic else 0.0
-        terms = [kl_terms(pr, po, free, stochastic) for pr, po in zip(priors, posts, strict=True)]
-        dyn = torch.stack([d for d, _ in terms], dim=1).mean()
-        rep = torch.stack([r for _, r in terms], dim=1).mean()
+        dyn, rep = kl_terms(stacked(priors), stacked(posts), free, stochastic)  # (B, T) each
+        dyn, rep = dyn.mean(), rep.mean()
         loss = loss + p.kl_dynamics * dyn + p.kl_representation * rep
         metrics["twin/kl"] = dyn.item()
     metrics["twin/loss"] = loss.item()
