@@ -44,6 +44,14 @@ def test_launcher_presets_compose():
                         return_hydra_config=True).hydra.launcher
         assert (slurm.partition, slurm.cpus_per_task, slurm.gpus_per_node) == ("cpu", 1, 0)
         assert slurm.array_parallelism == 64 and slurm.timeout_min == 1440
+        ray = compose(config_name="eval", overrides=["hydra/launcher=ray_cluster"],
+                      return_hydra_config=True).hydra.launcher
+        assert ray._target_ == "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher"
+        assert (ray.ray.remote.num_cpus, ray.ray.remote.num_gpus, ray.ray.init.address) == \
+            (1, 0, None)
+        local = compose(config_name="eval", overrides=["hydra/launcher=joblib_local"],
+                        return_hydra_config=True).hydra
+        assert local.launcher.n_jobs == -1 and local.job.env_set.OMP_NUM_THREADS == "1"
 
 
 def test_run_dir_layout_and_report_config():

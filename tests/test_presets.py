@@ -10,7 +10,7 @@ from hydra import compose
 from wmcdt_cli.launch import config_context, group_options
 from wmcdt_cli.runlog import read_topics
 
-METHODS = "wmcdt,ac_rrl,mbpo,ac,ppo"
+METHODS = "wmcdt,mbpo,ppo,ac_rrl,ac"
 SWEEPS = {
     "paper_budgets": {"method": METHODS, "budget": "64,96,128,160,192"},
     "paper_convergence": {"method": METHODS},

@@ -10,5 +10,5 @@ train:
 hydra:
   sweeper:
     params:
-      method: wmcdt,ac_rrl,mbpo,ac,ppo
+      method: wmcdt,mbpo,ppo,ac_rrl,ac   # longest jobs first: a short tail on N workers
       budget: 64,96,128,160,192

@@ -10,4 +10,4 @@ train:
 hydra:
   sweeper:
     params:
-      method: wmcdt,ac_rrl,mbpo,ac,ppo
+      method: wmcdt,mbpo,ppo,ac_rrl,ac   # longest jobs first: a short tail on N workers

@@ -15,5 +15,5 @@ hydra:
     subdir: ${method.label}/per=${channel.per}/budget=${budget}/seed=${seed}
   sweeper:
     params:
-      method: wmcdt,ac_rrl,mbpo,ac,ppo
+      method: wmcdt,mbpo,ppo,ac_rrl,ac   # longest jobs first: a short tail on N workers
       channel.per: 0.0,0.05,0.1,0.2,0.3

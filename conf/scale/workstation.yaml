@@ -1,5 +1,5 @@
 # @package _global_
-# A day on a 16-core workstation (`hydra/launcher=joblib hydra.launcher.n_jobs=16`): 100k env
+# A day on a 16-core workstation (`hydra/launcher=joblib_local`: one job per core): 100k env
 # steps, 5 seeds, 100 final evaluation episodes.
 scale_name: workstation
 train:
