@@ -65,6 +65,19 @@ def test_swept_settings_get_run_directories_of_their_own(preset, key, values):
     assert len(dirs) == 2 and all(d.startswith(f"R/{preset}/") for d in dirs)
 
 
+def test_every_job_of_a_preset_sweep_is_checked_before_any_starts(runner, runs_root):
+    from test_train import invoke
+
+    # WM-CDT, the preset's base method, has a horizon; PPO, a later job of its sweep, has not.
+    result = invoke(runner, "train", "-m", "experiment=paper_convergence", "method.horizon=5")
+    assert result.exit_code == 2 and "method.horizon" in result.output, result.output
+    assert "Traceback" not in result.output and not runs_root.exists()
+    # the command line's own sweep of a key replaces the preset's, as in Hydra
+    result = invoke(runner, "train", "-m", "experiment=paper_convergence", "method=wmcdt",
+                    "method.horizon=5", "train.env_steps=0")
+    assert result.exit_code == 2 and "env_steps" in result.output, result.output
+
+
 @pytest.mark.slow
 def test_a_preset_sweep_runs_evaluates_is_skipped_when_rerun_and_reduces(runner, runs_root,
                                                                          tmp_path):

@@ -40,6 +40,10 @@ app = typer.Typer(
 )
 
 
+def _multirun(flags: list[str]) -> bool:
+    return bool({"-m", "--multirun"} & set(flags))
+
+
 def _quote(path: Path) -> str:
     text = str(path)
     if "'" in text:
@@ -104,7 +108,7 @@ def eval_command(
             overrides.append(f"run_dir={_quote(run.resolve())}")
         if force:
             overrides.append("force=true")
-        for cfg in compose_checked("eval", overrides):
+        for cfg in compose_checked("eval", overrides, sweep=_multirun(flags)):
             preflight(cfg, Path(cfg.run_dir))
     except UserError as exc:
         fail(str(exc))
@@ -186,7 +190,7 @@ def train_command(
             overrides.append(f"train.env_steps={steps}")
         if force:
             overrides.append("force=true")
-        for cfg in compose_checked("eval", overrides):
+        for cfg in compose_checked("eval", overrides, sweep=_multirun(flags)):
             train_preflight(cfg, Path(cfg.run_dir))
     except UserError as exc:
         fail(str(exc))

@@ -107,10 +107,28 @@ def config_context() -> Iterator[None]:
         yield
 
 
-def compose_checked(config_name: str, overrides: list[str]) -> list[DictConfig]:
-    """Compose every sweep variant; a failure becomes a one-line UserError."""
+def preset_sweeps(config_name: str, overrides: list[str]) -> list[str]:
+    """The ``hydra.sweeper.params`` of the composed config (an experiment preset's sweep) as
+    overrides, except for keys the command line sets itself, which win as in Hydra."""
+    first = override_variants(overrides)[0]
+    try:
+        params = compose(config_name=config_name, overrides=first,
+                         return_hydra_config=True).hydra.sweeper.params
+    except (HydraException, OmegaConfBaseException, ValueError):
+        return []  # the base config's own error is reported by the caller's compose
+    given = {o.split("=", 1)[0].lstrip("+~") for o in overrides}
+    return [f"{key}={value}" for key, value in (params or {}).items() if key not in given]
+
+
+def compose_checked(config_name: str, overrides: list[str],
+                    sweep: bool = False) -> list[DictConfig]:
+    """Compose every sweep variant; a failure becomes a one-line UserError. ``sweep``
+    (a ``-m`` run) adds the values of the config's own sweeper params, so that every job of
+    a preset's sweep is checked before any starts."""
     out = []
     with config_context():
+        if sweep:
+            overrides = [*overrides, *preset_sweeps(config_name, overrides)]
         for variant in override_variants(overrides):
             try:
                 cfg = compose(config_name=config_name, overrides=variant)
