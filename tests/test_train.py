@@ -72,6 +72,7 @@ def test_a_finished_run_is_not_trained_again_and_more_steps_resume_it(trained):
     runner, root, _ = trained
     again = invoke(runner, "train", *TINY)
     assert again.exit_code == 0 and "already holds this run" in again.output
+    assert "resuming" not in again.output  # a finished run is not resumed, only reported
     more = invoke(runner, "train", *TINY, "--steps", "300")
     assert more.exit_code == 0, more.output
     state = torch.load(root / RUN / "checkpoint.pt", weights_only=False)

@@ -125,6 +125,8 @@ class Trainer:
         resumed = self._resume()
         if self.env_steps >= self.target:
             return TrainResult(self.run_dir, self.env_steps, self.episodes, resumed, True)
+        if resumed:  # not said for a finished run, which the caller reports as such
+            self.say(f"resuming from {self.run_dir / CHECKPOINT} at env step {self.env_steps}")
         claim_run_dir(self.run_dir, self.cfg, force=False)
         next_eval = self._next(int(self.cfg.train.eval_every))
         next_checkpoint = self._next(int(self.cfg.train.checkpoint_every))
@@ -247,7 +249,6 @@ class Trainer:
         state, self.saved = self.saved, None  # read once, by the preflight; released here
         if state is None:
             return False
-        path = self.run_dir / CHECKPOINT
         self.agent.model.load_state_dict(state["model"])
         self.learner.load_state_dict(state["learner"])
         torch.set_rng_state(state["torch_rng"])
@@ -256,7 +257,6 @@ class Trainer:
         for stale in sorted(self.run_dir.glob("train-part=*.mcap")):
             if int(stale.stem.split("=")[1]) >= self.segment:  # written after the checkpoint
                 stale.rename(stale.with_name(stale.name + ".stale"))
-        self.say(f"resuming from {path} at env step {self.env_steps}")
         return True
 
 

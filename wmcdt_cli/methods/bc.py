@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..artifacts import artifact_dir, write_identity
+from ..artifacts import artifact_dir, artifact_lock, write_identity
 from ..selection import Selector, packet_bits, selector_from_dict
 from ..semantics import (
     SemanticEncoder,
@@ -178,9 +178,16 @@ def bc_artifact(encoder_artifact, world, identity: dict, selector: Selector, bud
                 "bc": asdict(params)}
     directory = artifact_dir(runs_root, "bc", identity)
     net = BcNet(encoder_artifact.model.params.token_dim, params.hidden)
-    if (directory / "bc.pt").is_file():
-        net.load_state_dict(torch.load(directory / "bc.pt", weights_only=True))
-        return net.eval(), directory
+    with artifact_lock(directory):  # parallel jobs of a sweep build it once
+        if not (directory / "bc.pt").is_file():
+            _build_bc(net, directory, identity, encoder_artifact, world, selector, budget,
+                      params, seed, gamma, log)
+    net.load_state_dict(torch.load(directory / "bc.pt", weights_only=True))
+    return net.eval(), directory
+
+
+def _build_bc(net, directory, identity, encoder_artifact, world, selector, budget, params,
+              seed, gamma, log) -> None:
     log(f"collecting {params.demo_transitions} oracle demonstrations for behaviour cloning")
     policy = OracleDemoPolicy(world, params.action_noise)
     data = collect_exploration_data(UAVWorldEnv(world), params.demo_transitions, seed, gamma,
@@ -193,7 +200,6 @@ def bc_artifact(encoder_artifact, world, identity: dict, selector: Selector, bud
     write_identity(directory, identity)
     torch.save(net.state_dict(), directory / "bc.pt.tmp")
     os.replace(directory / "bc.pt.tmp", directory / "bc.pt")
-    return net.eval(), directory
 
 
 def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
