@@ -15,6 +15,7 @@ import torch
 from test_train import RUN, TINY, invoke
 
 from wmcdt_cli.analysis import find_logs, load_logs
+from wmcdt_cli.cli import app
 from wmcdt_cli.runlog import read_topics
 
 STEPS = ["train.env_steps=480", "train.checkpoint_every=120"]
@@ -47,6 +48,19 @@ def _training_episodes(run) -> list[dict]:
     return rows.to_dicts()
 
 
+def _train_records(run) -> list[dict]:
+    return [r for part in sorted(run.glob("train-part=*.mcap"))
+            for r in read_topics(part, ["/train"]).records["/train"]]
+
+
+def _untimed(records: list[dict]) -> list[dict]:
+    """The records without wall-clock figures (update and step times, cost records) and the
+    file they were read from."""
+    return [{k: v for k, v in r.items()
+             if not (k.endswith("_ms") or k.startswith("cost/") or k == "file")}
+            for r in records]
+
+
 @pytest.mark.slow
 def test_sigkill_then_the_same_command_resumes_and_every_episode_is_counted_once(runner,
                                                                                  runs_root):
@@ -68,6 +82,13 @@ def test_sigkill_then_the_same_command_resumes_and_every_episode_is_counted_once
     # counters continue from the checkpoint: the first episode after it ends past it
     after = [e for e in episodes if e["episode"] == saved["episodes"]]
     assert after and after[0]["env_steps"] > saved["env_steps"]
+    # and nothing else was lost: model, optimisers, replay, RNG streams and price came back,
+    # so the resumed run logs what one uninterrupted process logs
+    straight = runs_root.with_name("straight")
+    once = runner.invoke(app, ["train", *TINY, *STEPS], env={"WMCDT_RUNS_ROOT": str(straight)})
+    assert once.exit_code == 0, once.output
+    assert _untimed(episodes) == _untimed(_training_episodes(straight / RUN))
+    assert _untimed(_train_records(run)) == _untimed(_train_records(straight / RUN))
 
 
 @pytest.mark.slow
