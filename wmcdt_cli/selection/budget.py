@@ -55,7 +55,8 @@ def fit_budget_many(priority: np.ndarray, lengths: np.ndarray, budget_bits,
     budget per row or one for all → (K, N) int8 masks, each equal to its row's ``fit_budget``.
 
     The greedy pass walks the N ranks with all rows in step; a row that is full or out of
-    room takes nothing more, which is what ``fit_budget``'s early exit does.
+    room takes nothing more, which is what ``fit_budget``'s early exit does. (No ``limit``;
+    the per-slot path keeps ``fit_budget``, whose early exit is faster for one row.)
     """
     priority = np.asarray(priority, dtype=np.float64)
     k, n = priority.shape
