@@ -19,7 +19,7 @@ from rich.console import Console
 
 from .errors import UserError, fail
 from .evaluate import preflight
-from .launch import compose_checked, run_hydra, split_args
+from .launch import compose_checked, override_key, run_hydra, split_args
 from .runs import check_writable
 
 HYDRA_ARGS = {"allow_extra_args": True, "ignore_unknown_options": True}
@@ -103,7 +103,7 @@ def eval_command(
         if run is not None:
             if not run.is_dir():
                 raise UserError(f"--run {run} does not exist; pass an existing run directory")
-            if {"-m", "--multirun"} & set(flags):
+            if _multirun(flags):
                 raise UserError("--run names one run directory; it cannot be combined with -m")
             overrides.append(f"run_dir={_quote(run.resolve())}")
         if force:
@@ -176,10 +176,10 @@ def train_command(
 
     try:
         flags, overrides = split_args(list(ctx.args))
-        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+        if not any(override_key(o) == "method" for o in overrides):
             # WM-CDT unless the command or its experiment preset (its sweep) names a method;
             # only the preset can change the default, so compose it alone to find out
-            presets = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") == "experiment"]
+            presets = [o for o in overrides if override_key(o) == "experiment"]
             if compose_checked("eval", presets)[0].method.name not in TRAINABLE:
                 overrides.insert(0, "method=wmcdt")
         if budget is not None:
@@ -240,7 +240,7 @@ def civ_corr_command(
 
     try:
         flags, overrides = split_args(list(ctx.args))
-        if not any(o.split("=", 1)[0].lstrip("+~") == "method" for o in overrides):
+        if not any(override_key(o) == "method" for o in overrides):
             overrides.insert(0, "method=wmcdt")
         for name, value in (("states", states), ("replicates", replicates)):
             if value is not None:

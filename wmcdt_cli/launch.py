@@ -107,6 +107,11 @@ def config_context() -> Iterator[None]:
         yield
 
 
+def override_key(override: str) -> str:
+    """The key an override sets: ``+a.b=1``, ``~a.b`` and ``a.b=1`` all set ``a.b``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
 def preset_sweeps(config_name: str, overrides: list[str]) -> list[str]:
     """The ``hydra.sweeper.params`` of the composed config (an experiment preset's sweep) as
     overrides, except for keys the command line sets itself, which win as in Hydra."""
@@ -116,7 +121,7 @@ def preset_sweeps(config_name: str, overrides: list[str]) -> list[str]:
                          return_hydra_config=True).hydra.sweeper.params
     except (HydraException, OmegaConfBaseException, ValueError):
         return []  # the base config's own error is reported by the caller's compose
-    given = {o.split("=", 1)[0].lstrip("+~") for o in overrides}
+    given = {override_key(o) for o in overrides}
     return [f"{key}={value}" for key, value in (params or {}).items() if key not in given]
 
 
