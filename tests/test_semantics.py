@@ -385,3 +385,28 @@ def test_length_limit_binds_and_frequent_codes_are_cheaper():
     )
     with pytest.raises(ValueError, match="max_bits"):
         entropy_code_lengths(counts, max_bits=7)
+
+
+@pytest.mark.parametrize("rows, cols", [(0, 0), (1, 0), (3, 1)])
+def test_a_token_reads_exactly_its_context_window(rows, cols):
+    """Token (r, c) changes with patch (r', c') iff |r − r'| ≤ context_rows and
+    |c − c'| ≤ context_cols: the receptive field is the documented window, nothing more."""
+    torch.manual_seed(0)
+    encoder = SemanticEncoder(EncoderParams(proprio_film=False, context_rows=rows,
+                                            context_cols=cols))
+    image = torch.randint(0, 256, (1, 32, 64, 3), dtype=torch.uint8)
+    proprio = torch.zeros(1, 7)
+    base = encoder.encode(image, proprio)
+    for r, c in [(0, 0), (2, 5), (3, 7)]:
+        changed = image.clone()
+        changed[0, 8 * r:8 * r + 8, 8 * c:8 * c + 8] = 255 - changed[0, 8 * r:8 * r + 8,
+                                                                      8 * c:8 * c + 8]
+        moved = (encoder.encode(changed, proprio) - base).abs().amax(-1)[0].reshape(4, 8) > 1e-6
+        grid_r, grid_c = np.meshgrid(np.arange(4), np.arange(8), indexing="ij")
+        window = (np.abs(grid_r - r) <= rows) & (np.abs(grid_c - c) <= cols)
+        np.testing.assert_array_equal(moved.numpy(), window)
+
+
+def test_context_must_fit_the_grid():
+    with pytest.raises(ValueError, match="context_rows/context_cols"):
+        EncoderParams(context_rows=4)

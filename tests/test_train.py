@@ -68,6 +68,21 @@ def test_train_writes_logs_checkpoints_and_the_final_summary(trained):
     assert "eval after" in result.output and "checkpoint:" in result.output
 
 
+def test_the_learning_curve_is_printed_from_the_logs(trained):
+    from wmcdt_cli.analysis.convergence import run_curve
+
+    _, root, result = trained
+    curve = run_curve(root / RUN)
+    assert curve["env_steps"].to_list() == sorted(curve["env_steps"].to_list())
+    assert curve["env_steps"][0] == 0 and curve.height >= 3  # 0, 120 and 240 env steps
+    assert curve["episodes"].to_list() == [1] * curve.height
+    assert "learning curve" in result.output
+    lines = result.output.splitlines()
+    for steps in curve["env_steps"].to_list():
+        assert any(line.split("│")[1:2] == [f" {steps:,} ".rjust(len(line.split("│")[1]))]
+                   for line in lines if line.count("│") >= 5), steps
+
+
 def test_a_finished_run_is_not_trained_again_and_more_steps_resume_it(trained):
     runner, root, _ = trained
     again = invoke(runner, "train", *TINY)

@@ -140,7 +140,8 @@ def _train_task(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
-    from .progress import TrainProgress, print_summary
+    from .analysis.convergence import run_curve
+    from .progress import TrainProgress, print_curve, print_summary
     from .train import train
 
     hydra_cfg = HydraConfig.get()
@@ -163,6 +164,9 @@ def _train_task(cfg: DictConfig) -> None:
         if bool(cfg.train.final_eval):  # e.g. a sweep re-run after a kill during the final eval
             _final_evaluation(cfg, run_dir, title, console, out)
         return
+    curve = run_curve(run_dir)
+    if curve.height > 1:
+        print_curve(out, f"{title} · learning curve (periodic evaluations)", curve)
     if result.last_eval:
         print_summary(out, f"{title} · eval after {result.env_steps} env steps",
                       result.last_eval)

@@ -172,3 +172,15 @@ def print_summary(console: Console, title: str, episodes: Sequence[dict]) -> Non
     for label, value in summary_rows(episodes):
         table.add_row(label, value)
     console.print(table)
+
+
+def print_curve(console: Console, title: str, curve) -> None:
+    """The learning curve (``analysis.convergence.run_curve``) as one row per evaluation."""
+    table = Table(title=title)
+    for name in ("env steps", "episodes", "success", "collision", "discounted return"):
+        table.add_column(name, justify="right")
+    for row in curve.iter_rows(named=True):
+        table.add_row(f"{row['env_steps']:,}", str(row["episodes"]),
+                      f"{100 * row['success']:.0f} %", f"{100 * row['collision']:.0f} %",
+                      f"{row['discounted_return']:.1f}")
+    console.print(table)

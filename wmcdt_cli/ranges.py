@@ -121,7 +121,7 @@ RANGES: dict[str, Range] = {
     "encoder.proprio_scale": POSITIVE, "encoder.token_dim": at_least(2),
     "encoder.codebook_size": at_least(2), "encoder.*_weight": NONNEG,
     "encoder.ema_decay": FRACTION, "encoder.ema_epsilon": POSITIVE,
-    "encoder.dead_code_fraction": PROBABILITY, "encoder.*": COUNT,
+    "encoder.dead_code_fraction": PROBABILITY, "encoder.context_*": COUNT0, "encoder.*": COUNT,
     "twin.min_std": POSITIVE, "twin.free_nats": NONNEG, "twin.kl_*": NONNEG,
     "twin.*_weight": NONNEG, "twin.submask_fraction": PROBABILITY, "twin.*": COUNT,
     "selector.positions": COUNT0,

@@ -15,6 +15,8 @@ cnn_patch_sizes: [4, 2]
 hidden_dim: 128
 variant: td
 proprio_film: true       # the proprio FiLM inside every code; false: image-only codes (docs/tokens.md)
+context_rows: 0          # token context in grid cells each side (0, 0: non-overlapping patches; docs/tokens.md)
+context_cols: 0
 value_weight: 0.5
 commitment_weight: 0.25
 ema_decay: 0.99

@@ -112,3 +112,18 @@ def write_convergence(episodes: pl.DataFrame, out_dir: Path, level: float,
     curve.write_csv(out_dir / "conv-curve.csv")
     return [*written, out_dir / "conv-curve.csv",
             *convergence_figure(curve, level, out_dir / "conv")]
+
+
+def run_curve(run_dir: Path) -> pl.DataFrame:
+    """One run's learning curve from its own training logs: per periodic evaluation, the env
+    steps, episodes, success and collision rates and the mean discounted return. A damaged
+    part (a killed run) is skipped, so the curve holds what could be read."""
+    from wmcdt_cli.analysis.episodes import load_episodes
+
+    episodes, _ = load_episodes(sorted(Path(run_dir).glob(f"{TRAINING_LOG}*.mcap")))
+    periodic = episodes.filter(pl.col("mode") == "eval")
+    return (periodic.group_by("env_steps")
+            .agg(episodes=pl.len(), success=pl.col("success").mean(),
+                 collision=pl.col("collision").mean(),
+                 discounted_return=pl.col("discounted_return").mean())
+            .sort("env_steps"))

@@ -50,11 +50,12 @@ class SemanticEncoder(nn.Module):
     """f_ω (patch CNN + proprio FiLM + LayerNorm), the VQ codebook, and the training heads.
 
     f_ω: each CNN stage is a non-overlapping convolution + ELU; the last feature map is the
-    grid_rows × grid_cols token grid, projected to D. With ``proprio_film`` the proprio vector
-    (scaled by ``proprio_scale``) modulates every token by a scale-only FiLM, z ← z·(1 + γ(p))
-    (the GPS/IMU then reaches the server only inside the codes); without it a token's code is a
-    function of its image patch alone and ``proprio`` is ignored. A LayerNorm
-    without affine parameters bounds each token: zero mean, norm √D (= 8).
+    grid_rows × grid_cols token grid. With ``context_rows``/``context_cols`` > 0 a residual
+    layer mixes each cell with its neighbourhood; then each cell is projected to D. With
+    ``proprio_film`` the proprio vector (scaled by ``proprio_scale``) modulates every token by
+    a scale-only FiLM, z ← z·(1 + γ(p)) (the GPS/IMU then reaches the server only inside the
+    codes); without it a token's code is a function of the image alone and ``proprio`` is
+    ignored. A LayerNorm without affine parameters bounds each token: zero mean, norm √D (= 8).
 
     Heads, trained only in centralised training: ``predict_next`` = d_ω(z_t, a_t), an MLP over the
     flattened quantised tokens (and the action, unless ``no_action_cond``); ``value`` = Ω_χ(z_t),
@@ -72,6 +73,8 @@ class SemanticEncoder(nn.Module):
             stages.append(nn.Linear(k * k * c_in, c_out))
             c_in = c_out
         self.stages = nn.ModuleList(stages)
+        window = (2 * p.context_rows + 1) * (2 * p.context_cols + 1)
+        self.context = nn.Linear(window * c_in, c_in) if window > 1 else None
         self.token_proj = nn.Linear(c_in, d)
         # Scale-only FiLM: an additive term β(p), shared by all 32 tokens of a frame, let the TD
         # objective collapse every token of a frame onto one proprio-driven code (measured: 1.3
@@ -119,10 +122,20 @@ class SemanticEncoder(nn.Module):
         x = space_to_depth(image, p.cnn_patch_sizes[0]).to(torch.float32) / 255.0
         for i, (stage, k) in enumerate(zip(self.stages, p.cnn_patch_sizes, strict=True)):
             x = F.elu(stage(x if i == 0 else space_to_depth(x, k)))
+        if self.context is not None:
+            x = x + F.elu(self.context(self._neighbourhood(x)))
         x = self.token_proj(x.reshape(x.shape[0], p.num_tokens, -1))
         if self.film is not None:
             x = x * (1 + self.film(proprio / self.proprio_scale).unsqueeze(1))
         return F.layer_norm(x, (p.token_dim,))
+
+    def _neighbourhood(self, x: Tensor) -> Tensor:
+        """(B, R, C, ch) grid → (B, R, C, window·ch): each cell's zero-padded neighbourhood."""
+        p = self.params
+        b, rows, cols, ch = x.shape
+        window = (2 * p.context_rows + 1, 2 * p.context_cols + 1)
+        cells = F.unfold(x.permute(0, 3, 1, 2), window, padding=(p.context_rows, p.context_cols))
+        return cells.transpose(1, 2).reshape(b, rows, cols, -1)
 
     def forward(
         self, image: Tensor, proprio: Tensor, generator: torch.Generator | None = None

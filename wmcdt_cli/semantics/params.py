@@ -56,6 +56,14 @@ class EncoderParams:
     # depend on the goal bearing; False keeps the codes a function of the image patch alone
     # (docs/tokens.md, ``benchmarks/probe_tokens.py``).
     proprio_film: bool = True
+    # Context of a token, in grid cells each side: after the patch CNN, token (r, c) also reads
+    # the cells within ``context_rows`` rows and ``context_cols`` columns of it (zero-padded),
+    # through one residual layer. 0, 0 = non-overlapping patches. An obstacle's distance sits in
+    # the row of its foot and its height in the row of its top, so a full-column context lets
+    # any one token of a column say how near the obstacle at that bearing is
+    # (docs/tokens.md, "Tokens with context").
+    context_rows: int = 0
+    context_cols: int = 0
     # β_χ, weight of the value term (Ω_χ(z_t) − G_t)² in L_enc; the paper requires (0, 1).
     value_weight: float = 0.5
     # β, weight of the VQ commitment term ‖z_e − sg(e)‖² (VQ-VAE default 0.25).
@@ -116,6 +124,10 @@ def validate(p: EncoderParams) -> None:
             "= image_width_px/grid_cols",
         ),
         (p.hidden_dim >= 1, "encoder.hidden_dim must be >= 1"),
+        (
+            0 <= p.context_rows < p.grid_rows and 0 <= p.context_cols < p.grid_cols,
+            "encoder.context_rows/context_cols must be in [0, grid_rows/grid_cols)",
+        ),
         (0 < p.value_weight < 1, "encoder.value_weight (beta_chi) must be in (0, 1)"),
         (p.commitment_weight >= 0, "encoder.commitment_weight must be >= 0"),
         (0 < p.ema_decay < 1, "encoder.ema_decay must be in (0, 1)"),
