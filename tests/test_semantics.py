@@ -410,3 +410,16 @@ def test_a_token_reads_exactly_its_context_window(rows, cols):
 def test_context_must_fit_the_grid():
     with pytest.raises(ValueError, match="context_rows/context_cols"):
         EncoderParams(context_rows=4)
+
+
+def test_a_context_free_encoder_keeps_the_artifact_key_of_older_configs():
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+
+    old = {"proprio_film": False, "grid_rows": 4}
+
+    def key(encoder):
+        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
+
+    assert key({**old, "context_rows": 0, "context_cols": 0}) == key(old)
+    assert key({**old, "context_rows": 3, "context_cols": 0}) != key(old)

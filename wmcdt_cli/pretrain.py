@@ -58,12 +58,19 @@ class EncoderArtifact:
     built: bool  # False when an existing artifact was loaded
 
 
+# Encoder fields added after artifacts existed, at the value that builds the older network:
+# left out of the identity there, so that an artifact of the same network keeps its key.
+NEUTRAL_ENCODER_FIELDS = {"context_rows": 0, "context_cols": 0}
+
+
 def encoder_identity(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
                      gamma: float) -> dict:
     # ``kind`` is bumped whenever the encoder's architecture or training changes, so that an
     # artifact built by older code is never picked up by newer code with the same config.
+    encoder = {k: v for k, v in dict(encoder_cfg).items()
+               if k not in NEUTRAL_ENCODER_FIELDS or v != NEUTRAL_ENCODER_FIELDS[k]}
     return {"kind": "encoder/2", "version": __version__, "world": world_cfg,
-            "encoder": encoder_cfg, "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
+            "encoder": encoder, "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
 
 
 def pretrained_encoder(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
