@@ -227,6 +227,23 @@ def test_each_baseline_trains_checkpoints_resumes_and_evaluates(method, runner, 
 
 
 @pytest.mark.parametrize("method", list(TINY))
+def test_each_baseline_trains_and_acts_on_the_header(method, runner, runs_root):
+    """The honest interface (image-only codes + the 16-bit header) for every baseline: the
+    packets carry the header's bits and the learner's update paths run on its state."""
+    args = [*settings(method), "train.env_steps=200", "encoder.proprio_film=false",
+            "tokens.header=gps", "experiment_name=header"]
+    trained = runner.invoke(app, ["train", *args])
+    assert trained.exit_code == 0, trained.output
+    run = runs_root / f"header/{method}-policy/budget=96/seed=0"
+    logged = records(run)
+    assert [k for k in KEYS[method] if not any(k in r for r in logged["/train"])] == []
+    evaluated = runner.invoke(app, ["eval", "--episodes", "2", *args])
+    assert evaluated.exit_code == 0, evaluated.output
+    steps = read_topics(run / "eval-budget=96.mcap", ["/step"]).records["/step"]
+    assert steps and all(s["bits"] == 16 + 8 * sum(s["mask"][:32]) <= 96 for s in steps)
+
+
+@pytest.mark.parametrize("method", list(TINY))
 def test_each_baseline_trains_deterministically(method, runner, tmp_path, monkeypatch):
     outputs = []
     for name in ("a", "b"):

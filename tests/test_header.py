@@ -65,9 +65,20 @@ def test_budget_must_fit_the_header():
         fixed_token_lengths(context(15), selector)
 
 
-def test_methods_without_header_support_refuse_it():
-    with pytest.raises(ValueError, match="tokens.header=gps is implemented for method"):
-        MbpoAgent(WorldParams(), context(selector="policy"))
+def test_mbpo_state_holds_the_header_apart_from_the_pooled_tokens():
+    import torch
+
+    from wmcdt_cli.methods.mbpo import mbpo_state, pooled_embedding
+
+    tokens, mask = torch.randn(2, 33, 64), torch.ones(2, 33)
+    mask[1, 32] = 0  # the second packet's header was lost
+    tokens[1, 32] = 0
+    z = mbpo_state(tokens, mask, 32)
+    assert z.shape == (2, 2 * 64 + 1 + 64 + 1)
+    torch.testing.assert_close(z[:, :129], pooled_embedding(tokens[:, :32], mask[:, :32]))
+    torch.testing.assert_close(z[0, 129:193], tokens[0, 32])
+    assert z[0, -1] == 1 and z[1, -1] == 0 and not z[1, 129:].any()
+    assert MbpoAgent(WorldParams(), context(selector="policy")).token_budget == 80
 
 
 def test_packets_fit_the_budget_with_their_header():

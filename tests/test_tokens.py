@@ -111,6 +111,21 @@ def test_report_labels_selectors_and_the_budget_ignoring_one(shared_root, tmp_pa
     assert "all (ignores budget)" in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.slow
+def test_bc_with_a_header_sends_and_reads_it(shared_root):
+    """The header's 16 bits ride in every packet and leave 10 tokens of 96 bits; the controller
+    reads it (the easy world's goal needs the bearing, which only the header carries)."""
+    result = run(shared_root, "eval", "--budget", "96", "--episodes", "10", "method=bc",
+                 "encoder.proprio_film=false", "tokens.header=gps", "experiment_name=hdr", *TINY)
+    assert result.exit_code == 0, result.output
+    path = shared_root / "hdr/bc-random/budget=96/seed=0/eval-budget=96.mcap"
+    records = read_topics(path, ["/step", "/episode"]).records
+    assert all(s["bits"] == 16 + 8 * sum(s["mask"][:32]) and sum(s["mask"][:32]) == 10
+               for s in records["/step"])
+    success = np.mean([e["success"] for e in records["/episode"]])
+    assert success >= 0.7, f"success {success:.2f}"
+
+
 def test_budget_below_one_token_is_refused(shared_root):
     result = run(shared_root, "eval", "--budget", "4", "method=bc", *TINY)
     assert result.exit_code == 2 and "fits no token" in result.stderr

@@ -8,8 +8,10 @@ the server), a permutation-invariant set network maps them to [v_f, v_z, ω].
 The network is fitted by supervised regression (behaviour cloning) on the oracle planner's
 actions, at states visited by the oracle with added action noise (so that states off the
 oracle's path are in the data), with the selector's own masks at the run's budget and
-whole-packet drops at ``packet_loss`` (so an empty reception is in the data). It is stored as an
-artifact keyed by everything it depends on, like the encoder.
+whole-packet drops at ``packet_loss`` (so an empty reception is in the data). With
+``tokens.header=gps`` the packet's header is one more position N of the set (its
+``semantics.header_embedding``), lost with the packet, and the tokens fill what it leaves of the
+budget. It is stored as an artifact keyed by everything it depends on, like the encoder.
 """
 
 from __future__ import annotations
@@ -27,9 +29,13 @@ from ..artifacts import artifact_dir, artifact_lock, write_identity
 from ..progress import CountingEnv, counting_updates, work_bar
 from ..selection import Selector, packet_bits, selector_from_dict
 from ..semantics import (
+    HeaderParams,
     SemanticEncoder,
     collect_exploration_data,
     confidence,
+    header_embedding,
+    header_features,
+    header_params,
     nearest_codes,
     saliency,
 )
@@ -116,8 +122,9 @@ class BcAgent:
         if self.selector.learned:
             raise ValueError(f"selector {self.selector.kind} is a learned gate; use it with "
                              "method=wmcdt, or pick a non-learned selector for method=bc")
-        self.budget = context.budget
         self.fixed = fixed_token_lengths(context, self.selector)
+        self.header = header_params(context.header)
+        self.budget = context.budget - self.header.bits  # what the header leaves to the tokens
         self.encoder = self.net = self.code_lengths = None
 
     def prepare(self, log=lambda _: None) -> None:
@@ -128,8 +135,11 @@ class BcAgent:
         artifact = pretrained_encoder(c.world, c.encoder, c.pretrain, c.seed, c.gamma,
                                       c.runs_root, log)
         identity = {"encoder": artifact.directory.name, "world": c.world}
+        if self.header.bits:  # without one, the key of the artifacts built before headers
+            identity["header"] = c.header
         self.net, _ = bc_artifact(artifact, self.world, identity, self.selector, self.budget,
-                                  self.params, c.seed, c.gamma, c.runs_root, log)
+                                  self.params, c.seed, c.gamma, c.runs_root, log,
+                                  self.header)
         self.encoder = artifact.model.eval()
         self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
 
@@ -145,17 +155,36 @@ class BcAgent:
         lengths = self.fixed if self.code_lengths is None else self.code_lengths[codes]
         mask = self.selector.select(lengths, self.budget, state,
                                     None if scores is None else scores[0])
-        return state, Packet(mask, codes, packet_bits(mask, lengths))
+        if not self.header.bits:
+            return state, Packet(mask, codes, packet_bits(mask, lengths))
+        header = header_features(np.asarray(obs["proprio"])[None], self.header)[0]
+        return state, Packet(mask, codes, packet_bits(mask, lengths) + self.header.bits, None,
+                             header)
 
     def act(self, state, obs: dict, info: dict[str, Any], reception=None):
         received = np.zeros(self.fixed.shape[0], np.int8) if reception is None \
             else reception.received
         codes = np.zeros(self.fixed.shape[0], np.int64) if reception is None else reception.codes
+        arrived = reception is not None and reception.header is not None
         with torch.inference_mode():
             tokens = self.encoder.server_tokens(torch.from_numpy(codes)[None],
                                                 torch.from_numpy(received)[None].bool())
-            action = self.net(tokens, torch.from_numpy(received)[None])[0].numpy()
+            mask = torch.from_numpy(received)[None].float()
+            if self.header.bits:
+                header = np.zeros((1, 4), np.float32) if not arrived else reception.header[None]
+                tokens, mask = with_header(tokens, mask, header, np.array([arrived]))
+            action = self.net(tokens, mask)[0].numpy()
         return state, action.astype(np.float32), {}
+
+
+def with_header(tokens: torch.Tensor, mask: torch.Tensor, header: np.ndarray,
+                arrived: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Append the header position N: (B, N, D) tokens and (B, N) mask, (B, 4) header features
+    and (B,) arrived flags → (B, N + 1, D), (B, N + 1); a lost header is a zero, masked row."""
+    flag = torch.from_numpy(np.asarray(arrived, np.float32))[:, None]
+    row = header_embedding(torch.from_numpy(np.asarray(header, np.float32)), tokens.shape[-1])
+    return (torch.cat([tokens, (row * flag)[:, None]], dim=1),
+            torch.cat([mask.float(), flag], dim=1))
 
 
 def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
@@ -173,8 +202,10 @@ def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
 
 # ---------------------------------------------------------------- training and the artifact
 def bc_artifact(encoder_artifact, world, identity: dict, selector: Selector, budget: int,
-                params: BcParams, seed: int, gamma: float, runs_root: Path, log=lambda _: None):
-    """(net, directory): the cloned controller for this encoder, selector and budget."""
+                params: BcParams, seed: int, gamma: float, runs_root: Path, log=lambda _: None,
+                header: HeaderParams | None = None):
+    """(net, directory): the cloned controller for this encoder, selector and token budget
+    (the run's budget less the header's bits)."""
     identity = {"kind": "bc/1", **identity, "selector": asdict(selector), "budget": budget,
                 "bc": asdict(params)}
     directory = artifact_dir(runs_root, "bc", identity)
@@ -182,36 +213,41 @@ def bc_artifact(encoder_artifact, world, identity: dict, selector: Selector, bud
     with artifact_lock(directory):  # parallel jobs of a sweep build it once
         if not (directory / "bc.pt").is_file():
             _build_bc(net, directory, identity, encoder_artifact, world, selector, budget,
-                      params, seed, gamma, log)
+                      params, seed, gamma, log, header)
     net.load_state_dict(torch.load(directory / "bc.pt", weights_only=True))
     return net.eval(), directory
 
 
 def _build_bc(net, directory, identity, encoder_artifact, world, selector, budget, params,
-              seed, gamma, log) -> None:
+              seed, gamma, log, header: HeaderParams | None) -> None:
     log(f"collecting {params.demo_transitions} oracle demonstrations for behaviour cloning")
     policy = OracleDemoPolicy(world, params.action_noise)
     with work_bar("bc: oracle demonstrations", params.demo_transitions) as advance:
         data = collect_exploration_data(CountingEnv(UAVWorldEnv(world), advance),
                                         params.demo_transitions, seed, gamma, policy=policy)
     rows = np.flatnonzero(data["next_index"] >= 0)
-    codes, masks = _demo_packets(encoder_artifact, data["image"][rows], data["proprio"][rows],
-                                 selector, budget, params, seed)
+    codes, masks, arrived = _demo_packets(encoder_artifact, data["image"][rows],
+                                          data["proprio"][rows], selector, budget, params, seed)
+    headers = None
+    if header is not None and header.bits:  # lost exactly when the packet is
+        headers = (header_features(data["proprio"][rows], header), arrived)
     log(f"fitting the controller for {params.train_steps} updates")
     with work_bar("bc: controller updates", params.train_steps) as advance, \
             counting_updates(advance):
-        fit_bc(net, encoder_artifact.model, codes, masks, np.stack(policy.labels), params, seed)
+        fit_bc(net, encoder_artifact.model, codes, masks, np.stack(policy.labels), params, seed,
+               headers)
     write_identity(directory, identity)
     torch.save(net.state_dict(), directory / "bc.pt.tmp")
     os.replace(directory / "bc.pt.tmp", directory / "bc.pt")
 
 
 def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
-    """Codes and received masks of every demo frame, as the agent and channel would make them."""
+    """Codes, received masks and packet arrivals of every demo frame, as the agent and the
+    channel would make them."""
     rng = np.random.default_rng([seed, 0xB1])
     encoder = artifact.model
     fixed = np.full(encoder.params.num_tokens, encoder.params.code_bits, np.int64)
-    all_codes, masks = [], []
+    all_codes, masks, arrived = [], [], []
     for start in range(0, len(images), 512):
         codes, scores = token_scores(encoder, torch.from_numpy(images[start:start + 512]),
                                      torch.from_numpy(proprios[start:start + 512]),
@@ -219,14 +255,16 @@ def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
         for i in range(len(codes)):
             lengths = fixed if artifact.code_lengths is None else artifact.code_lengths[codes[i]]
             mask = selector.select(lengths, budget, rng, None if scores is None else scores[i])
-            masks.append(mask * (rng.random() >= params.packet_loss))
+            arrived.append(rng.random() >= params.packet_loss)
+            masks.append(mask * arrived[-1])
         all_codes.append(codes)
-    return np.concatenate(all_codes), np.stack(masks).astype(np.int8)
+    return np.concatenate(all_codes), np.stack(masks).astype(np.int8), np.array(arrived)
 
 
 def fit_bc(net: BcNet, encoder: SemanticEncoder, codes, masks, labels, params: BcParams,
-           seed: int) -> list[float]:
-    """Adam on the mean squared error to the oracle's actions; returns the loss per update."""
+           seed: int, headers: tuple[np.ndarray, np.ndarray] | None = None) -> list[float]:
+    """Adam on the mean squared error to the oracle's actions; returns the loss per update.
+    ``headers``: (features (M, 4), arrived (M,)) of the packets, when they carry one."""
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 0xB2])
     optimizer = torch.optim.Adam(net.parameters(), lr=params.lr)
@@ -237,6 +275,9 @@ def fit_bc(net: BcNet, encoder: SemanticEncoder, codes, masks, labels, params: B
         received = torch.from_numpy(masks[rows])
         with torch.no_grad():
             tokens = encoder.server_tokens(torch.from_numpy(codes[rows]), received.bool())
+            if headers is not None:
+                tokens, received = with_header(tokens, received, headers[0][rows],
+                                               headers[1][rows])
         loss = torch.mean((net(tokens, received) - torch.from_numpy(labels[rows])) ** 2)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

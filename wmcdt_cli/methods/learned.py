@@ -107,9 +107,8 @@ class LearnedTokenAgent:
         self.fixed = fixed_token_lengths(context, self.selector)
         self.header = header_params(context.header)
         if self.header.bits and not self.supports_header:
-            raise ValueError(f"tokens.header={context.header} is implemented for methods wmcdt, "
-                             f"ac, ac_rrl and ppo so far; use tokens.header=none with method "
-                             f"{self.name}")
+            raise ValueError(f"method {self.name} does not read a packet header; use "
+                             "tokens.header=none with it")
         # The selector fills what the header leaves of the budget.
         self.token_budget = context.budget - self.header.bits
         self.model: nn.Module | None = None

@@ -4,6 +4,9 @@ The server's state is a fixed pooled embedding of the received tokens, without a
 
     z_t = [mean_n y_{t,n}, max_n y_{t,n}, |B_t| / N]          over the received tokens y_{t,n}
 
+and, with ``tokens.header=gps``, the header's vector and whether it arrived, [z_t, y_{t,N}, h_t]
+(a pooled mean would blur the header into the image tokens).
+
 A probabilistic ensemble p_k(z_{t+1} − z_t, r_t, ℓ_{t+1} | z_t, a_t) of ``ensemble_size``
 Gaussian MLPs (the ``elites`` of lowest held-out error are used) and a termination classifier
 are fitted to real transitions; short branched rollouts from real z_t under the current actor
@@ -105,6 +108,15 @@ def pooled_embedding(tokens: Tensor, mask: Tensor) -> Tensor:
     return torch.cat([mean, peak, count / mask.shape[-1]], dim=-1)
 
 
+def mbpo_state(tokens: Tensor, mask: Tensor, n_image: int) -> Tensor:
+    """The server's state z from what arrived: the pooled image tokens (positions < N) and,
+    where a header position N follows, its vector and its arrival flag."""
+    z = pooled_embedding(tokens[..., :n_image, :], mask[..., :n_image])
+    if tokens.shape[-2] == n_image:
+        return z
+    return torch.cat([z, tokens[..., n_image, :], mask[..., n_image:n_image + 1]], dim=-1)
+
+
 class EnsembleLinear(nn.Module):
     """E independent affine maps applied in one batched matmul: (E, B, i) → (E, B, o)."""
 
@@ -155,10 +167,10 @@ class MbpoModel(nn.Module):
         return torch.min(*self.critic(z, action)) - price_per_budget * torch.max(
             *self.cost_critic(z, action))
 
-    def __init__(self, encoder: SemanticEncoder, p: MbpoParams):
+    def __init__(self, encoder: SemanticEncoder, p: MbpoParams, header: bool = False):
         super().__init__()
         e = encoder.params
-        obs_dim = 2 * e.token_dim + 1
+        obs_dim = self.obs_dim = 2 * e.token_dim + 1 + (e.token_dim + 1 if header else 0)
         self.encoder = encoder.requires_grad_(False)
         self.gate = Gate(e.token_dim, p.gate_hidden)
         self.dynamics = DynamicsEnsemble(p.ensemble_size, obs_dim, e.action_dim,
@@ -182,9 +194,10 @@ class MbpoAgent(LearnedTokenAgent):
     while training, uniform before ``prefill_steps``; tanh(μ) at evaluation)."""
 
     name, label, params_type, selectors = "mbpo", "MBPO", MbpoParams, "policy"
+    supports_header = True
 
     def new_model(self, encoder: SemanticEncoder) -> MbpoModel:
-        return MbpoModel(encoder, self.params)
+        return MbpoModel(encoder, self.params, header=bool(self.header.bits))
 
     def make_learner(self, gamma: float, seed: int, total_steps: int):
         from .mbpo_learn import MbpoLearner
@@ -197,7 +210,7 @@ class MbpoAgent(LearnedTokenAgent):
     @torch.inference_mode()
     def act(self, state: dict, obs: dict, info: dict[str, Any], reception=None):
         tokens, mask = self.server_tokens(reception)
-        z = pooled_embedding(tokens, mask)
+        z = mbpo_state(tokens, mask, self.fixed.shape[0])
         if self.explore and int(self.model.env_steps) < self.params.prefill_steps:
             action = torch.rand(1, 3, generator=self.generator) * 2 - 1
         elif self.explore:

@@ -19,7 +19,7 @@ from ..control.sac import (
     temperature_loss,
 )
 from ..selection import bernoulli_log_prob, sample_selections
-from ..semantics import nearest_codes
+from ..semantics import header_rows, nearest_codes
 from .learned import NonFiniteLoss, PriceTracker
 from .mbpo import pooled_embedding
 
@@ -65,7 +65,8 @@ class MbpoLearner:
     def __init__(self, agent, gamma: float, seed: int):
         self.agent, self.model, self.p = agent, agent.model, agent.params
         enc, m, p = self.model.encoder.params, self.model, self.p
-        obs_dim = 2 * enc.token_dim + 1
+        obs_dim = m.obs_dim
+        self.pooled_dim = 2 * enc.token_dim + 1  # z's image part; a header's part follows
         self.gamma, self.target_entropy = gamma, -float(enc.action_dim)
         self.real = TransitionBuffer(p.replay_capacity, obs_dim, enc.action_dim, enc.num_tokens)
         self.imagined = TransitionBuffer(p.model_capacity, obs_dim, enc.action_dim)
@@ -109,9 +110,13 @@ class MbpoLearner:
         codes = nearest_codes(enc.encode(image, proprio), enc.codebook)
         full = enc.tokens(enc.codebook[codes])
         p = torch.sigmoid(self.model.gate(full))[0].numpy()
-        mask = agent.selector.select(agent.fixed, agent.context.budget, self.rng, p)
+        mask = agent.selector.select(agent.fixed, agent.token_budget, self.rng, p)
         m = torch.from_numpy(mask.astype(np.float32))[None]
-        return pooled_embedding(full * m.unsqueeze(-1), m)[0].numpy(), float(mask @ agent.fixed)
+        z = pooled_embedding(full * m.unsqueeze(-1), m)
+        if agent.header.bits:  # the header of o_{t+1}, arrived (an ideal-channel guess)
+            row = header_rows(proprio.numpy(), agent.header, enc.params.token_dim).float()
+            z = torch.cat([z, row, torch.ones(1, 1)], dim=-1)
+        return z[0].numpy(), float(mask @ agent.fixed) + agent.header.bits
 
     def end_episode(self, record: dict) -> None:
         self.price.add_episode(record)
@@ -237,9 +242,10 @@ class MbpoLearner:
         with torch.no_grad():
             full = enc.tokens(enc.codebook[real.pop("codes")])
             probs = torch.sigmoid(self.model.gate(full)).numpy()
-        _, sent = sample_selections(probs, agent.fixed, agent.context.budget, self.rng)
+        _, sent = sample_selections(probs, agent.fixed, agent.token_budget, self.rng)
         mask = torch.from_numpy(sent.astype(np.float32))
-        real["z"] = pooled_embedding(full * mask.unsqueeze(-1), mask)
+        real["z"] = torch.cat([pooled_embedding(full * mask.unsqueeze(-1), mask),
+                               real["z"][:, self.pooled_dim:]], dim=-1)  # the header as it was
         return real
 
     def _sac(self) -> dict[str, float]:
@@ -281,17 +287,19 @@ class MbpoLearner:
         """Score-function step on E_b[V(z(b)) − α ℓ(b)] with a leave-one-out baseline."""
         m, p, agent = self.model, self.p, self.agent
         enc = m.encoder
-        codes = self.real.sample(self.rng, p.gate_batch)["codes"]
+        real = self.real.sample(self.rng, p.gate_batch)
+        codes, header = real["codes"], real["z"][:, self.pooled_dim:]
         with torch.no_grad():
             full = enc.tokens(enc.codebook[codes])  # (B, N, D)
         logits = m.gate(full)
         probs = torch.sigmoid(logits).detach().numpy()
         draws = sample_selections(np.repeat(probs, p.gate_samples, axis=0), agent.fixed,
-                                  agent.context.budget, self.rng)
+                                  agent.token_budget, self.rng)
         sampled, mask = (torch.from_numpy(x.astype(np.float32)) for x in draws)
         rep = full.repeat_interleave(p.gate_samples, dim=0)
         with torch.no_grad():
-            z = pooled_embedding(rep * mask.unsqueeze(-1), mask)
+            z = torch.cat([pooled_embedding(rep * mask.unsqueeze(-1), mask),
+                           header.repeat_interleave(p.gate_samples, dim=0)], dim=-1)
             a, lp = m.actor(z)
             scale = float(agent.context.budget) or 1.0
             v = m.shaped_value(z, a, float(m.alpha) * scale) - m.log_temperature.exp() * lp
