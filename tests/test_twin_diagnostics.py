@@ -57,3 +57,27 @@ def test_figures_on_a_batch_with_a_crash():
     assert 0.0 <= out["twin/collision_auc_1"] <= 1.0 and 0.0 <= out["twin/collision_auc_4"] <= 1
     # the crash at slot 10 is not 16 slots after any filtered slot of its episode: left out
     assert "twin/collision_auc_16" not in out
+
+
+def test_code_persistence_is_the_share_of_codes_that_stay():
+    """A view that never changes persists fully at every k; one whose every code changes each
+    slot persists not at all; the posterior decode is scored too."""
+    torch.manual_seed(0)
+    twin = RSSM(TwinParams(), 32, 64, 3)
+    b, t = 2, 20
+    codebook, positions = torch.randn(256, 64), torch.randn(32, 64)
+    batch = {"received": torch.ones(b, t, 32), "prev_action": torch.zeros(b, t, 3),
+             "reward_in": torch.zeros(b, t), "first": torch.zeros(b, t, dtype=torch.bool)}
+    batch["first"][:, 0] = True
+    for codes, expected in [(torch.randint(0, 256, (b, 1, 32)).expand(b, t, 32), 1.0),
+                            ((torch.arange(t)[None, :, None] + torch.zeros(b, 1, 32,
+                                                                          dtype=torch.int64)),
+                             0.0)]:
+        full = codebook[codes] + positions
+        states, *_ = observe(twin, full, batch["received"], batch["prev_action"],
+                             batch["first"])
+        out = event_diagnostics(twin, {**batch, "tokens": full, "full": full}, states,
+                                codebook, positions)
+        for k in (1, 4, 16):
+            assert out[f"twin/code_persistence_{k}"] == expected
+        assert 0.0 <= out["twin/code_accuracy_0"] <= 1.0

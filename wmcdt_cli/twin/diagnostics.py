@@ -11,7 +11,11 @@ split by event type or measured open loop, k slots ahead of what was filtered:
   every other slot of the same episode. 0.5 is chance; a twin that foresees crashes k slots
   ahead scores near 1.
 - ``twin/code_accuracy_k``: the fraction of image positions whose decoded vector, k imagined
-  slots ahead, is nearest to the codebook entry that was really observed there.
+  slots ahead, is nearest to the codebook entry that was really observed there;
+  ``twin/code_accuracy_0`` decodes the posterior itself (what the decoder can rebuild of the
+  slot it has just filtered).
+- ``twin/code_persistence_k``: the same fraction for the trivial forecast "the code at slot
+  t − k stays", the baseline that says how fast the view changes.
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
            "twin/reward_plain_mse": float(error[valid & ~event].mean())}
     n = positions.shape[0]
     truth = _codes(batch["full"][..., :n, :], codebook, positions)
+    posterior = (_codes(twin.decode(feats)[..., :n, :], codebook, positions) == truth)
+    out["twin/code_accuracy_0"] = float(posterior.float().mean(-1)[valid].mean())
     for k in horizons:
         if k >= len(states):
             continue
@@ -82,7 +88,10 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
         out[f"twin/collision_auc_{k}"] = rank_auc(scores, crash[keep].cpu().numpy())
         decoded = _codes(twin.decode(ahead)[..., :n, :], codebook, positions)
         hits = (decoded == truth[:, k:]).float().mean(-1)
+        same = (truth[:, :-k] == truth[:, k:]).float().mean(-1)
         out[f"twin/code_accuracy_{k}"] = float(hits[keep].mean()) if bool(keep.any()) \
+            else float("nan")
+        out[f"twin/code_persistence_{k}"] = float(same[keep].mean()) if bool(keep.any()) \
             else float("nan")
     return {k: v for k, v in out.items() if np.isfinite(v)}
 
