@@ -46,7 +46,7 @@ def prune(values, alpha=0.0, lengths=None, budget=BIG, initial=None, **kw):
     values = np.atleast_2d(values)
     lengths = np.full(values.shape, 8) if lengths is None else np.atleast_2d(lengths)
     initial = np.ones(values.shape, np.int8) if initial is None else np.atleast_2d(initial)
-    return reverse_prune(additive(values), initial, lengths, alpha, budget, **kw)
+    return reverse_prune(additive(values), initial, lengths, alpha, budget, **kw)[:2]
 
 
 # ---- reverse_prune with an additive Q ----------------------------------------------------------
@@ -155,10 +155,10 @@ def test_rows_are_pruned_independently():
     initial = (rng.random((4, N)) < 0.8).astype(np.int8)
     initial[3] = 0  # an empty B⁽⁰⁾ among them
     budgets = 40
-    both, civ = reverse_prune(additive(values), initial, lengths, 0.02, budgets)
+    both, civ = reverse_prune(additive(values), initial, lengths, 0.02, budgets)[:2]
     for k in range(4):
         alone, civ_k = reverse_prune(additive(values[k]), initial[k:k + 1], lengths[k:k + 1],
-                                     0.02, budgets)
+                                     0.02, budgets)[:2]
         np.testing.assert_array_equal(both[k], alone[0])
         np.testing.assert_array_equal(civ[k], civ_k[0])
     assert not both[3].any() and np.isnan(civ[3]).all()
@@ -170,7 +170,7 @@ def test_iterative_pruning_keeps_the_single_best_of_redundant_tokens():
     """Q = max: only the best token has CIV̂ > 0 at the end, so exactly it remains."""
     values = np.array([1.0, 3.0, 2.0, 2.5, 0.5, 2.9, 0.1, 1.5])
     final, civ = reverse_prune(redundant(values), np.ones((1, N), np.int8), np.full((1, N), 8),
-                               0.001, BIG)
+                               0.001, BIG)[:2]
     assert list(np.flatnonzero(final[0])) == [1]
     np.testing.assert_allclose(civ[0], np.where(np.arange(N) == 1, 3.0 - 2.9, 0.0))
 
@@ -180,10 +180,10 @@ def test_iterative_pruning_keeps_one_of_two_duplicates():
     iterative pass drops one and then finds the other worth its bits."""
     values = np.array([3.0, 1.0, 3.0, 0.5, 0.0, 0.0, 0.0, 0.0])
     args = (np.ones((1, N), np.int8), np.full((1, N), 8), 0.001, BIG)
-    final, _ = reverse_prune(redundant(values), *args)
+    final = reverse_prune(redundant(values), *args).masks
     kept = np.flatnonzero(final[0])
     assert len(kept) == 1 and kept[0] in (0, 2)
-    one_pass, _ = reverse_prune(redundant(values), *args, iterative=False)
+    one_pass = reverse_prune(redundant(values), *args, iterative=False).masks
     assert not one_pass.any()
 
 

@@ -99,7 +99,10 @@ RANGES: dict[str, Range] = {
     # methods
     "method.*lr": POSITIVE, "method.sequence_length": at_least(2),
     "method.demo_transitions": at_least(2), "method.gate_samples": at_least(2),
-    "method.prefill_steps": COUNT0, "method.gate_start_steps": COUNT0,
+    "method.prefill_steps": COUNT0,
+    "method.gate_start_steps": Range(0, integer=True, nullable=True),  # null: the fraction
+    "method.gate_start_fraction": PROBABILITY, "method.civ_explore": PROBABILITY,
+    "method.civ_ucb_z": NONNEG,  # 0: prune on Γ̂ ≤ 0 alone, as with one draw
     "method.encoder_every": COUNT0,  # 0: the encoder stays frozen after stage 1
     "method.train_steps": COUNT0, "method.counterfactual_batch": COUNT0,
     "method.rollout_schedule": COUNT0,

@@ -22,4 +22,4 @@ method:
   twin_lr: 0.0003
   critic_lr: 0.0003
   horizon: 10
-  gate_start_steps: 100000
+  gate_start_fraction: 0.1   # 100k of 1e6; scales with the run (scale=...)

@@ -30,7 +30,8 @@ method:
   tau: 0.005
   initial_temperature: 0.1
   gate_lr: 0.0003
-  gate_start_steps: 10000    # env steps before the gate trains (its objective is SAC's critic)
+  gate_start_steps: null     # env steps before the gate trains (its objective is SAC's critic);
+  gate_start_fraction: 0.1   #   null: this fraction of train.env_steps (10k of 100k)
   gate_every: 8              # SAC updates between gate steps
   gate_batch: 64
   gate_samples: 4

@@ -19,10 +19,15 @@ method:
   encoder_lr: 0.00003        # stage-2 L_enc fine-tuning
   encoder_every: 4           # updates between L_enc steps (0: encoder frozen after stage 1)
   encoder_batch: 64
-  gate_start_steps: 20000    # env steps before the gate trains (CIV needs a twin that reads tokens)
+  gate_start_steps: null     # env steps before the gate trains (CIV needs a twin that reads tokens);
+  gate_start_fraction: 0.2   #   null: this fraction of train.env_steps (20k of 100k, 4k of laptop's 20k)
   gate_every: 4              # updates between gate steps
   gate_batch: 8              # slots reverse-pruned per gate step
   civ_bootstrap: true        # Q̂_t = H-step twin return + γ^H V(s_H) (the long-term return of eq. CIV)
+  civ_value: task            # that V: task (critic of the task reward r̂) | shaped (critic of r̂ − αℓ)
+  civ_draws: 4               # M imagination draws CIV̂ averages (docs/wmcdt.md: reliability vs cost)
+  civ_ucb_z: 1.0             # prune a token only when Γ̂ + z·SE ≤ 0 (over-budget drops: lowest Γ̂)
+  civ_explore: 0.1           # per gate-batch slot: one token from outside TopM swapped into B⁽⁰⁾
   imagine_starts: 128        # posterior states (of B x L) that start imagined rollouts
   grad_clip: 100.0
   price_mode: adaptive       # adaptive: α ← max(0, R̂/(Ĉ+ε)) each stage | fixed: α = price_value

@@ -147,13 +147,14 @@ class ImaginationAC(nn.Module):
         self.scale = ReturnScale(params.scale_rate)
 
     def losses(self, twin: RSSM, start: TwinState, start_cont: Tensor, gamma: float,
-               alpha: float, bits: Callable[[Tensor], Tensor]):
+               alpha: float, bits: Callable[[Tensor], Tensor], rollout: dict | None = None):
         """(actor loss, critic loss, metrics) on rollouts from posterior states ``start``.
 
         ``bits(features)`` is ℓ of the slot a state stands for: what the current selector would
         send for the tokens the twin decodes there, called only while α ≠ 0 (ℓ is computed
         without gradient, so at α = 0 it changes nothing). ``start_cont`` (B,) is 0 for a terminal
-        start slot, whose rollout carries no weight.
+        start slot, whose rollout carries no weight. A ``rollout`` dict receives the detached
+        features, task rewards r̂, continues and weights, for a learner's other value heads.
         """
         p = self.params
         feats, actions, stds = imagine(twin, self.actor, start, p.horizon)
@@ -170,6 +171,9 @@ class ImaginationAC(nn.Module):
         values = self.slow_critic(feats)
         returns = lambda_return(shaped, values, cont, gamma, p.lam)
         weight = torch.cumprod(torch.cat([start_cont[None], cont[:-1]]), 0).detach()
+        if rollout is not None:
+            rollout.update(feats=feats.detach(), reward=reward.detach(), cont=cont.detach(),
+                           weight=weight)
         scale = self.scale.update(returns)
         entropy = squashed_entropy(stds, actions)
         actor_loss = -(weight * (returns / scale + p.entropy * entropy)).mean() + \

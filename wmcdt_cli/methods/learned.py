@@ -70,6 +70,17 @@ class PriceTracker:
         self.recent.extend(tuple(x) for x in state)
 
 
+def gate_start(steps: int | None, fraction: float, total_steps: int) -> int:
+    """An explicit ``steps``, else round(``fraction`` · ``total_steps``) (WM-CDT and MBPO)."""
+    if steps is not None:
+        if steps < 0:
+            raise ValueError("gate_start_steps must be >= 0 (or null for gate_start_fraction)")
+        return int(steps)
+    if not 0 <= fraction <= 1:
+        raise ValueError(f"gate_start_fraction must be in [0, 1], got {fraction}")
+    return int(round(fraction * total_steps))
+
+
 def params_from_dict(kind: type, method: str, values: dict):
     """``kind(**values)``, naming the unknown keys of method ``method`` in the error."""
     unknown = sorted(set(values) - {f.name for f in fields(kind)})

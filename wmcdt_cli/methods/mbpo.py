@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from ..control.sac import SquashedGaussianActor, TwinQ
 from ..selection import Gate
 from ..semantics import SemanticEncoder
-from .learned import LearnedTokenAgent
+from .learned import LearnedTokenAgent, gate_start
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,10 @@ class MbpoParams:
     tau: float = 0.005
     initial_temperature: float = 0.1
     gate_lr: float = 3e-4
-    gate_start_steps: int = 10_000  # env steps before the gate trains: the critic learns first
+    # env steps before the gate trains (the critic learns first): gate_start_steps where set,
+    # else gate_start_fraction of the run's train.env_steps (as WM-CDT's, methods/wmcdt.py)
+    gate_start_steps: int | None = None
+    gate_start_fraction: float = 0.1
     gate_every: int = 8  # SAC updates between gate steps
     gate_batch: int = 64
     gate_samples: int = 4  # K choices per state (leave-one-out baseline)
@@ -86,6 +89,7 @@ class MbpoParams:
         if min(self.model_train_every, self.model_updates, self.batch_size, self.rollout_batch,
                self.model_capacity, self.gate_every, self.gate_batch) < 1:
             raise ValueError("mbpo's counts and batch sizes must be >= 1")
+        gate_start(self.gate_start_steps, self.gate_start_fraction, 0)  # its checks, early
 
     def rollout_length(self, env_steps: int) -> int:
         """MBPO's linear schedule: ``from_length`` until ``from_step``, ``to_length`` after."""
@@ -189,7 +193,7 @@ class MbpoAgent(LearnedTokenAgent):
     def make_learner(self, gamma: float, seed: int, total_steps: int):
         from .mbpo_learn import MbpoLearner
 
-        return MbpoLearner(self, gamma, seed)
+        return MbpoLearner(self, gamma, seed, total_steps)
 
     def reset(self, info: dict[str, Any], seed: int) -> dict:
         return {"rng": np.random.default_rng([seed, 0x3B])}

@@ -20,7 +20,7 @@ from ..control.sac import (
 )
 from ..selection import bernoulli_log_prob, sample_selections
 from ..semantics import nearest_codes
-from .learned import NonFiniteLoss, PriceTracker
+from .learned import NonFiniteLoss, PriceTracker, gate_start
 from .mbpo import pooled_embedding
 
 LOG_EVERY = 10  # env steps between /train records (SAC updates every step)
@@ -62,8 +62,10 @@ class TransitionBuffer:
 class MbpoLearner:
     """Holds both buffers, the optimisers, the price and counters (see ``methods.mbpo``)."""
 
-    def __init__(self, agent, gamma: float, seed: int):
+    def __init__(self, agent, gamma: float, seed: int, total_steps: int = 0):
         self.agent, self.model, self.p = agent, agent.model, agent.params
+        self.gate_start = gate_start(self.p.gate_start_steps, self.p.gate_start_fraction,
+                                     total_steps)
         enc, m, p = self.model.encoder.params, self.model, self.p
         obs_dim = 2 * enc.token_dim + 1
         self.gamma, self.target_entropy = gamma, -float(enc.action_dim)
@@ -81,7 +83,7 @@ class MbpoLearner:
         self.price = PriceTracker(m.alpha, agent.fixed, gamma, p.price_mode, p.price_value,
                                   p.price_window)
         self.pending: dict | None = None  # slot t, waiting for z_{t+1} and ℓ_{t+1}
-        self.updates, self.model_metrics, self.gate_metrics = 0, {}, {}
+        self.updates, self.model_metrics, self.gate_metrics, self.gate_steps = 0, {}, {}, 0
 
     # ---- data ---------------------------------------------------------------------------------
     def record(self, slot) -> None:
@@ -126,13 +128,17 @@ class MbpoLearner:
         for _ in range(self.p.updates_per_step):
             metrics = self._sac()
             if self.updates % self.p.gate_every == 0 and self.agent.selector.learned and \
-                    env_steps >= self.p.gate_start_steps:
+                    env_steps >= self.gate_start:
                 self.gate_metrics = self._gate()
+                self.gate_steps += 1
             self.updates += 1
         metrics["train/alpha"] = self.price.update()
         if env_steps % LOG_EVERY:
             return None
         metrics["train/update_ms"] = 1e3 * (time.perf_counter() - start)
+        if self.agent.selector.learned:  # the report flags a run whose gate never trained
+            metrics.update({"selector/gate_steps": self.gate_steps,
+                            "selector/gate_start": self.gate_start})
         return {**self.model_metrics, **self.gate_metrics, **metrics}
 
     # ---- the model ----------------------------------------------------------------------------
@@ -321,7 +327,8 @@ class MbpoLearner:
                 "rng": self.rng.bit_generator.state, "generator": self.generator.get_state(),
                 "agent_generator": self.agent.generator.get_state(),
                 "price": self.price.state_dict(), "pending": self.pending,
-                "updates": self.updates, "model_metrics": self.model_metrics}
+                "updates": self.updates, "model_metrics": self.model_metrics,
+                "gate_steps": self.gate_steps}
 
     def load_state_dict(self, state: dict) -> None:
         for key, opt in self.optimizers.items():
@@ -334,4 +341,5 @@ class MbpoLearner:
         self.price.load_state_dict(state["price"])
         self.pending, self.updates = state["pending"], state["updates"]
         self.model_metrics = state["model_metrics"]
+        self.gate_steps = state.get("gate_steps", 0)
 

@@ -8,6 +8,7 @@ learner (``wmcdt_learn``) trains encoder, twin, actor-critic, gate and price fro
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,12 +16,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..control import ControlParams, ImaginationAC
+from ..control import ControlParams, Critic, ImaginationAC
 from ..selection import Gate, max_tokens
 from ..semantics import SemanticEncoder
 from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
 from .base import MethodContext
-from .learned import LearnedTokenAgent, params_from_dict
+from .learned import LearnedTokenAgent, gate_start, params_from_dict
 
 
 @dataclass(frozen=True)
@@ -40,10 +41,17 @@ class WmcdtParams:
     encoder_lr: float = 3e-5
     encoder_every: int = 4  # updates between stage-2 L_enc steps (0: frozen after stage 1)
     encoder_batch: int = 64
-    gate_start_steps: int = 20_000  # env steps before the gate trains: the twin learns first
+    # env steps before the gate trains (the twin learns first): gate_start_steps where set,
+    # else gate_start_fraction of the run's train.env_steps (a fixed 20k never trained at 20k)
+    gate_start_steps: int | None = None
+    gate_start_fraction: float = 0.2
     gate_every: int = 4  # updates between gate (selector) steps
     gate_batch: int = 8  # slots whose B*_t is computed by reverse pruning per gate step
     civ_bootstrap: bool = True  # Q̂_t adds γ^H V(s_H) to the H-step twin return
+    civ_value: str = "task"  # V of that bootstrap: task (critic of r̂) | shaped (of r̂ − αℓ)
+    civ_draws: int = 4  # M imagination draws that CIV̂ averages (docs/wmcdt.md: why 4)
+    civ_ucb_z: float = 1.0  # prune a token only when Γ̂ + z·SE(Γ̂) ≤ 0 (budget drops: argmin)
+    civ_explore: float = 0.1  # per gate-batch slot: one token from outside TopM put in B⁽⁰⁾
     imagine_starts: int = 128  # posterior states (of B × L) that start imagined rollouts
     grad_clip: float = 100.0
     price_mode: str = "adaptive"  # adaptive: Dinkelbach α each stage; fixed: α = price_value
@@ -67,6 +75,17 @@ class WmcdtParams:
             raise ValueError(f"price_mode must be adaptive or fixed, got {self.price_mode!r}")
         if self.prefill_steps < self.sequence_length:
             raise ValueError("prefill_steps must be at least one sequence_length")
+        if self.civ_value not in ("task", "shaped"):
+            raise ValueError(f"civ_value must be task or shaped, got {self.civ_value!r}")
+        gate_start(self.gate_start_steps, self.gate_start_fraction, 0)  # its checks, early
+        if self.civ_draws < 1 or self.civ_ucb_z < 0 or not 0 <= self.civ_explore <= 1:
+            raise ValueError("method wmcdt needs civ_draws >= 1, civ_ucb_z >= 0 and "
+                             "civ_explore in [0, 1]")
+
+    def gate_start(self, total_steps: int) -> int:
+        """The env step from which the gate trains: ``gate_start_steps`` where set, else
+        ``gate_start_fraction`` of the run's ``total_steps``."""
+        return gate_start(self.gate_start_steps, self.gate_start_fraction, total_steps)
 
     def control(self) -> ControlParams:
         return ControlParams(horizon=self.horizon, lam=self.lam, hidden_dim=self.hidden_dim,
@@ -89,8 +108,30 @@ class WmcdtModel(nn.Module):
         self.twin = RSSM(twin, p.num_tokens + header_positions, p.token_dim, p.action_dim)
         self.ac = ImaginationAC(twin.feature_dim, p.action_dim, params.control())
         self.gate = Gate(p.token_dim, params.gate_hidden)
+        # V of the task return (r̂ alone, no price): CIV̂ estimates the task return, so its
+        # bootstrap must not be the shaped critic's r̂ − αℓ (civ_value=task)
+        self.task_critic = Critic(twin.feature_dim, params.control())
+        self.slow_task_critic = copy.deepcopy(self.task_critic).requires_grad_(False)
         self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
         self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
+
+    def civ_critic(self, params: WmcdtParams) -> nn.Module | None:
+        """The V that CIV̂'s rollouts bootstrap with: None without ``civ_bootstrap``, else the
+        slow task critic (``civ_value=task``) or the shaped one (``shaped``)."""
+        if not params.civ_bootstrap:
+            return None
+        return self.slow_task_critic if params.civ_value == "task" else self.ac.slow_critic
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """A model saved before the task critic existed loads with the shaped critic's weights
+        in its place: the bootstrap CIV̂ had then."""
+        state = dict(state_dict)
+        for name, source in (("task_critic.", "ac.critic."), ("slow_task_critic.",
+                                                              "ac.slow_critic.")):
+            if not any(k.startswith(name) for k in state):
+                state.update({name + k[len(source):]: v for k, v in state_dict.items()
+                              if k.startswith(source)})
+        return super().load_state_dict(state, strict, assign)
 
 
 class WmcdtAgent(LearnedTokenAgent):
@@ -113,7 +154,7 @@ class WmcdtAgent(LearnedTokenAgent):
     def make_learner(self, gamma: float, seed: int, total_steps: int):
         from .wmcdt_learn import WmcdtLearner
 
-        return WmcdtLearner(self, gamma, seed)
+        return WmcdtLearner(self, gamma, seed, total_steps=total_steps)
 
     # ---- the protocol -------------------------------------------------------------------------
     def reset(self, info: dict[str, Any], seed: int) -> dict:

@@ -12,7 +12,15 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..control.compute import CPU, Compute, adam, learner_model, sync
-from ..selection import fit_budget_many, gate_priority, reverse_prune, twin_returns
+from ..control.returns import lambda_return
+from ..selection import (
+    Pruned,
+    explore_outside,
+    fit_budget_many,
+    gate_priority,
+    reverse_prune,
+    twin_returns,
+)
 from ..semantics import encoder_loss, header_rows, nearest_codes
 from ..twin import (
     TwinState,
@@ -44,6 +52,10 @@ def as_numpy(x: Tensor) -> np.ndarray:
     return x.detach().float().cpu().numpy()
 
 
+def _nanmean(x: np.ndarray) -> float:
+    return float(np.nanmean(x)) if np.isfinite(x).any() else 0.0
+
+
 def balanced_bce(logits: Tensor, targets: Tensor) -> Tensor:
     """BCE toward b* with the kept tokens weighted by (#dropped / #kept) of the batch.
 
@@ -59,8 +71,10 @@ def balanced_bce(logits: Tensor, targets: Tensor) -> Tensor:
 class WmcdtLearner:
     """Holds the replay, optimisers and counters; ``record`` slots, ``update`` from replay."""
 
-    def __init__(self, agent: WmcdtAgent, gamma: float, seed: int, compute: Compute = CPU):
+    def __init__(self, agent: WmcdtAgent, gamma: float, seed: int, compute: Compute = CPU,
+                 total_steps: int = 0):
         self.agent, self.p = agent, agent.params
+        self.gate_start = self.p.gate_start(total_steps)  # env steps; a fraction of the run's
         enc = agent.model.encoder.params
         self.gamma = gamma
         # With a header, the replay's received mask has one more column: the header arrived.
@@ -71,7 +85,7 @@ class WmcdtLearner:
                                     enc.proprio_dim, self.positions, enc.action_dim, gamma)
         self.rng = np.random.default_rng([seed, 0x1EA])
         self.generator = torch.Generator().manual_seed(seed + 1)
-        self.updates, self.previous_reward = 0, None
+        self.updates, self.previous_reward, self.gate_steps = 0, None, 0
         self.length = agent.twin_params.sequence_length or self.p.sequence_length
         self.use(compute)
 
@@ -85,6 +99,7 @@ class WmcdtLearner:
             "twin": adam(m.twin.parameters(), p.twin_lr),
             "actor": adam(m.ac.actor.parameters(), p.actor_lr),
             "critic": adam(m.ac.critic.parameters(), p.critic_lr),
+            "task_critic": adam(m.task_critic.parameters(), p.critic_lr),
             "gate": adam(m.gate.parameters(), p.gate_lr),
             "encoder": adam(m.encoder.parameters(), p.encoder_lr),
         }
@@ -184,9 +199,14 @@ class WmcdtLearner:
         loss, metrics, (states, _) = twin_loss(self.model.twin, batch)
         self._step("twin", loss, self.model.twin)
         metrics.update(self._control(states, batch))
-        if self.agent.selector.learned and self.updates % self.p.gate_every == 0 and \
-                int(self.agent.model.env_steps) >= self.p.gate_start_steps:
-            metrics.update(self._gate(batch))
+        if self.agent.selector.learned:
+            if self.updates % self.p.gate_every == 0 and \
+                    int(self.agent.model.env_steps) >= self.gate_start:
+                metrics.update(self._gate(batch))
+                self.gate_steps += 1
+            # in every record: the report flags a run whose gate never trained (docs/logs.md)
+            metrics.update({"selector/gate_steps": self.gate_steps,
+                            "selector/gate_start": self.gate_start})
         if self.p.encoder_every and self.model.encoder.trainable and \
                 self.updates % self.p.encoder_every == 0:
             with torch.autocast(self.compute.device.type, enabled=False):  # codebook EMA in fp32
@@ -213,13 +233,34 @@ class WmcdtLearner:
         cont = batch["cont"].transpose(0, 1).reshape(-1)
         pick = self.compute.tensor(self.rng.permutation(len(h))[: self.p.imagine_starts])
         start, cont = TwinState(h[pick].detach(), u[pick].detach()), cont[pick]
+        rollout: dict = {}
         with frozen(twin):
             actor_loss, critic_loss, metrics = ac.losses(
-                twin, start, cont, self.gamma, float(self.model.alpha), self.bits_of)
+                twin, start, cont, self.gamma, float(self.model.alpha), self.bits_of, rollout)
         self._step("actor", actor_loss, ac.actor)
         self._step("critic", critic_loss, ac.critic)
         ac.update_slow_critic()
+        if self.p.civ_bootstrap and self.p.civ_value == "task":
+            metrics.update(self._task_critic(rollout))
         return metrics
+
+    def _task_critic(self, rollout: dict) -> dict[str, float]:
+        """V_task on the λ-returns (paper eq. lambda-return) of the twin's task reward r̂ over the
+        actor-critic's own rollouts (no price): the bootstrap of CIV̂, which estimates the task
+        return. One more critic forward and backward per update."""
+        m, feats = self.model, rollout["feats"]
+        with torch.no_grad():
+            returns = lambda_return(rollout["reward"], m.slow_task_critic(feats), rollout["cont"],
+                                    self.gamma, self.p.lam)
+        value = m.task_critic(feats[:-1])
+        loss = 0.5 * (rollout["weight"] * (value - returns).pow(2)).mean()
+        self._step("task_critic", loss, m.task_critic)
+        with torch.no_grad():
+            tau = m.ac.params.critic_ema
+            for slow, fast in zip(m.slow_task_critic.parameters(), m.task_critic.parameters(),
+                                  strict=True):
+                slow.mul_(1 - tau).add_(tau * fast)
+        return {"control/task_critic": loss.item()}
 
     def _encoder(self, raw: dict) -> dict[str, float]:
         """One L_enc step (stage 2) on replayed transitions whose G_t is known."""
@@ -264,12 +305,14 @@ class WmcdtLearner:
         state = TwinState(h[at[::-1]], u[at[::-1]])
         prev = torch.stack([a for _, a in before])[at[::-1]]
         logits = self.model.gate(full[:, :self.n_image]).float()
-        targets, civ = self._targets(full, state, prev, as_numpy(torch.sigmoid(logits)))
-        loss = balanced_bce(logits, self.compute.tensor(targets).float())
+        pruned, explored = self._targets(full, state, prev, as_numpy(torch.sigmoid(logits)))
+        loss = balanced_bce(logits, self.compute.tensor(pruned.masks).float())
         self._step("gate", loss, self.model.gate)
-        kept = targets.sum(1).mean()
-        return {"selector/bce": loss.item(), "selector/kept_tokens": float(kept),
-                "selector/civ_mean": float(np.nanmean(civ)) if np.isfinite(civ).any() else 0.0}
+        return {"selector/bce": loss.item(), "selector/kept_tokens": float(
+                    pruned.masks.sum(1).mean()),
+                "selector/civ_mean": _nanmean(pruned.civ), "selector/civ_se_mean": _nanmean(
+                    pruned.civ_se), "selector/ucb_pruned": float(pruned.ucb_pruned.mean()),
+                "selector/explored": float(explored.mean())}
 
     @torch.no_grad()
     def _on_policy_history(self, batch) -> list:
@@ -284,26 +327,32 @@ class WmcdtLearner:
                                   batch["prev_action"], batch["first"], with_prior=False)
         return before
 
-    def _targets(self, full, state, prev, probs) -> tuple[np.ndarray, np.ndarray]:
-        agent, twin, actor = self.agent, self.model.twin, self.model.ac.actor
+    def _targets(self, full, state, prev, probs) -> tuple[Pruned, np.ndarray]:
+        """B*_t of the gate batch, and which slots took a token from outside TopM into B⁽⁰⁾."""
+        agent, twin, actor, p = self.agent, self.model.twin, self.model.ac.actor, self.p
         kind, budget = agent.selector.kind, agent.token_budget
         codes_lengths = np.stack([agent.fixed] * len(probs))
         initial = fit_budget_many(probs, agent.fixed, budget)
         if kind == "no_civ":
-            return self._saliency_targets(full, state, prev, initial), np.full(probs.shape, np.nan)
+            none = np.full(probs.shape, np.nan)
+            return (Pruned(self._saliency_targets(full, state, prev, initial), none, none,
+                           np.zeros(len(probs), np.int64)), np.zeros(len(probs), bool))
+        initial, explored = explore_outside(initial, probs, codes_lengths, budget,
+                                            p.civ_explore, self.rng)
         myopic = kind == "myopic_voi"  # the one-slot value of information: no bootstrap
-        horizon = 1 if myopic else self.p.horizon
-        critic = self.model.ac.slow_critic if self.p.civ_bootstrap and not myopic else None
+        horizon = 1 if myopic else p.horizon
+        critic = None if myopic else self.model.civ_critic(p)
 
         def q(rows: np.ndarray, masks: np.ndarray) -> np.ndarray:
             at = self.compute.tensor(rows)
             masks = self._with_header(masks)
             return as_numpy(twin_returns(twin, actor, TwinState(state.h[at], state.u[at]),
                                          prev[at], full[at], self.compute.tensor(masks), horizon,
-                                         self.gamma, self.generator, critic))
+                                         self.gamma, self.generator, critic, draws=p.civ_draws))
 
         return reverse_prune(q, initial, codes_lengths, float(self.model.alpha), budget,
-                             priced=kind != "no_per_bit", iterative=kind != "no_reverse_pruning")
+                             priced=kind != "no_per_bit", iterative=kind != "no_reverse_pruning",
+                             ucb_z=p.civ_ucb_z), explored
 
     def _saliency_targets(self, full, state, prev, initial) -> np.ndarray:
         """``no_civ``: the M_t tokens whose received vector moves V(s_t) most (one backward)."""
@@ -332,15 +381,17 @@ class WmcdtLearner:
                 "generator": self.generator.get_state(),
                 "agent_generator": self.agent.generator.get_state(),
                 "recent": self.price.state_dict(), "updates": self.updates,
-                "previous_reward": self.previous_reward}
+                "previous_reward": self.previous_reward, "gate_steps": self.gate_steps}
 
     def load_state_dict(self, state: dict) -> None:
         sync(self.agent.model, self.model)  # the resumed weights, into the mirror
         for key, opt in self.optimizers.items():
-            opt.load_state_dict(state["optimizers"][key])
+            if key in state["optimizers"]:  # a checkpoint from before the task critic: fresh
+                opt.load_state_dict(state["optimizers"][key])
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
         self.agent.generator.set_state(state["agent_generator"])
         self.price.load_state_dict(state["recent"])
         self.updates, self.previous_reward = state["updates"], state["previous_reward"]
+        self.gate_steps = state.get("gate_steps", 0)

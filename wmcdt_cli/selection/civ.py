@@ -3,14 +3,19 @@
     p_{t,n} = σ(g_ϖ(z_{t,n}))                     gate; B⁽⁰⁾ = TopM(p; M_t)
     CIV̂_{t,n}(B) = Q̂_t(B) − Q̂_t(B ∖ {n})          (eq. pciv, from twin rollouts)
     ρ̂_{t,n} = CIV̂ / (ℓ_{t,n} + ε),  Γ̂_{t,n} = CIV̂ − α ℓ_{t,n}
-    repeat: drop argmin Γ̂ while the budget is exceeded or some Γ̂ ≤ 0   → B*_t
+    repeat: drop argmin Γ̂ while the budget is exceeded,
+            else drop argmin UCB while some UCB_{t,n} = Γ̂ + z·SE(Γ̂) ≤ 0   → B*_t
 
-The gate is trained by BCE toward b* = 1[n ∈ B*]; online the agent sends TopM ∩ {p > ½}.
+CIV̂ is the mean over M imagination draws (distinct noise per draw, the subsets of one draw
+sharing it) and SE its standard error over the draws; with M = 1 (or z = 0) the UCB is Γ̂
+itself. The gate is trained by BCE toward b* = 1[n ∈ B*]; online the agent sends
+TopM ∩ {p > ½}.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -72,20 +77,45 @@ def _leave_one_out(active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return masks, index
 
 
+class Pruned(NamedTuple):
+    """What :func:`reverse_prune` found for K slots."""
+
+    masks: np.ndarray  # (K, N) B*_t
+    civ: np.ndarray  # (K, N) first-pass CIV̂ (mean over the draws), NaN off B⁽⁰⁾
+    civ_se: np.ndarray  # (K, N) its standard error over the draws (0 with one draw), NaN off B⁽⁰⁾
+    ucb_pruned: np.ndarray  # (K,) tokens dropped for UCB ≤ 0 rather than for the budget
+
+
+def civ_draws(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CIV̂_{t,n} = Q̂_t(B) − Q̂_t(B ∖ {n}) (eq. pciv) as the mean over M draws and its SE.
+
+    ``q`` is (R, 1 + S) for one draw or (M, R, 1 + S) for M; the SE is std / √M with the
+    M − 1 denominator, 0 for a single draw (nothing to estimate it from).
+    """
+    q = np.asarray(q, np.float64)
+    civ = q[..., :1] - q[..., 1:]
+    if civ.ndim == 2 or civ.shape[0] == 1:
+        civ = civ.reshape(civ.shape[-2:])
+        return civ, np.zeros_like(civ)
+    return civ.mean(0), civ.std(0, ddof=1) / np.sqrt(civ.shape[0])
+
+
 def reverse_prune(q_values: Callable[[np.ndarray, np.ndarray], np.ndarray], initial: np.ndarray,
                   lengths: np.ndarray, alpha: float, budget_bits: int, priced: bool = True,
-                  iterative: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """B*_t for K slots at once; returns (final masks (K, N), first-pass CIV̂ (K, N), NaN off B⁽⁰⁾).
+                  iterative: bool = True, ucb_z: float = 0.0) -> Pruned:
+    """B*_t for K slots at once (module docstring).
 
     ``q_values(rows, masks)`` maps (R, S, N) subsets of the slots ``rows`` (R indices into K)
-    to (R, S) twin returns Q̂_t(B); ``lengths`` (K, N) bits ℓ_{t,n}. ``priced=False`` ranks by
-    CIV̂ alone (Γ̂ = CIV̂); ``iterative=False`` removes all non-positive Γ̂ of the first pass
-    together (then the lowest until it fits). A slot stops at its first pass that removes
-    nothing, and later passes roll out only the slots still pruning: the loop is per slot.
+    to (R, S) twin returns Q̂_t(B), or (M, R, S) for M draws; ``lengths`` (K, N) bits ℓ_{t,n}.
+    ``priced=False`` ranks by CIV̂ alone (Γ̂ = CIV̂); ``iterative=False`` removes every token of
+    the first pass with UCB ≤ 0 together (then the lowest Γ̂ until it fits). A slot stops at
+    its first pass that removes nothing, and later passes roll out only the slots still
+    pruning: the loop is per slot. ``ucb_z`` is z of UCB = Γ̂ + z·SE.
     """
     active = np.asarray(initial, np.int8).copy()
     lengths = np.asarray(lengths, np.float64)
-    first = np.full(active.shape, np.nan)
+    first, first_se = np.full(active.shape, np.nan), np.full(active.shape, np.nan)
+    by_ucb = np.zeros(active.shape[0], np.int64)
     price = alpha if priced else 0.0
     pruning = active.any(1)
     for step in range(active.shape[1] + 1):
@@ -93,26 +123,40 @@ def reverse_prune(q_values: Callable[[np.ndarray, np.ndarray], np.ndarray], init
         if len(rows) == 0:
             break
         masks, index = _leave_one_out(active[rows])
-        q = np.asarray(q_values(rows, masks), np.float64)
-        civ = q[:, :1] - q[:, 1:]  # (R, S)
+        civ, se = civ_draws(q_values(rows, masks))  # (R, S) each
         valid = index >= 0
         cost = np.where(valid, np.take_along_axis(lengths[rows], np.maximum(index, 0), 1), 0.0)
         gamma = np.where(valid, civ - price * cost, np.inf)
+        ucb = np.where(valid, gamma + ucb_z * se, np.inf)
         r, c = np.nonzero(valid)
         if step == 0:
             first[rows[r], index[r, c]] = civ[r, c]
+            first_se[rows[r], index[r, c]] = se[r, c]
         if not iterative:
-            score = np.full(active.shape, np.inf)
-            score[rows[r], index[r, c]] = gamma[r, c]
-            active[score <= 0] = 0
-            return _fit(active, score, lengths, budget_bits), first
-        over = (active[rows] * lengths[rows]).sum(1) > budget_bits
-        remove = (over | (gamma.min(1) <= 0)) & valid.any(1)
-        pruning[rows[~remove]] = False
-        drop = np.flatnonzero(remove)
-        active[rows[drop], index[drop, gamma.argmin(1)[drop]]] = 0
+            return _one_pass(active, rows, index, gamma, ucb, lengths, budget_bits, first,
+                             first_se)
+        over = ((active[rows] * lengths[rows]).sum(1) > budget_bits) & valid.any(1)
+        doubtful = (ucb.min(1) <= 0) & ~over
+        pruning[rows[~(over | doubtful)]] = False
+        # over budget: the lowest Γ̂ goes (as before); else the token surest to be worth < 0
+        column = np.where(over, gamma.argmin(1), ucb.argmin(1))
+        drop = np.flatnonzero(over | doubtful)
+        active[rows[drop], index[drop, column[drop]]] = 0
+        by_ucb[rows[np.flatnonzero(doubtful)]] += 1
         pruning &= active.any(1)
-    return active, first
+    return Pruned(active, first, first_se, by_ucb)
+
+
+def _one_pass(active, rows, index, gamma, ucb, lengths, budget_bits, first, first_se) -> Pruned:
+    """``iterative=False``: drop every first-pass UCB ≤ 0 at once, then fit by lowest Γ̂."""
+    r, c = np.nonzero(index >= 0)
+    score, bound = np.full(active.shape, np.inf), np.full(active.shape, np.inf)
+    score[rows[r], index[r, c]] = gamma[r, c]
+    bound[rows[r], index[r, c]] = ucb[r, c]
+    doubtful = (bound <= 0) & (active > 0)
+    active[doubtful] = 0
+    return Pruned(_fit(active, score, lengths, budget_bits), first, first_se,
+                  doubtful.sum(1).astype(np.int64))
 
 
 def _fit(active: np.ndarray, gamma: np.ndarray, lengths: np.ndarray, budget_bits: int):
@@ -124,10 +168,39 @@ def _fit(active: np.ndarray, gamma: np.ndarray, lengths: np.ndarray, budget_bits
     return active
 
 
+def explore_outside(initial: np.ndarray, priority: np.ndarray, lengths: np.ndarray,
+                    budget_bits: int, probability: float,
+                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """B⁽⁰⁾ with, per slot with probability ``probability``, one token from outside it put in.
+
+    The outsider is uniform among the tokens not in B⁽⁰⁾; it is added where it fits the
+    budget, else it takes the place of the member of lowest ``priority`` (a swap), so the
+    packet never grows past ``budget_bits``. Without exploration a token outside TopM gets
+    target 0 at every gate step and its value is never measured. Returns the (K, N) masks and
+    the (K,) flags of the slots that took one in.
+    """
+    masks = np.asarray(initial, np.int8).copy()
+    lengths = np.asarray(lengths, np.float64)
+    explored = np.zeros(masks.shape[0], bool)
+    coins = rng.random(masks.shape[0]) < probability  # one coin per slot: same draws per K
+    for row in np.flatnonzero(coins):
+        outside = np.flatnonzero(masks[row] == 0)
+        if len(outside) == 0:
+            continue
+        new, trial = rng.choice(outside), masks[row].copy()
+        trial[new] = 1
+        members = np.flatnonzero(masks[row])
+        if (trial * lengths[row]).sum() > budget_bits and len(members):
+            trial[members[np.argmin(priority[row, members])]] = 0
+        if (trial * lengths[row]).sum() <= budget_bits:
+            masks[row], explored[row] = trial, True
+    return masks, explored
+
+
 @torch.no_grad()
 def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, masks: Tensor,
                  horizon: int, gamma: float, generator: torch.Generator | None = None,
-                 critic=None) -> Tensor:
+                 critic=None, draws: int | None = None) -> Tensor:
     """Q̂_t(B) for every subset: (K, S) from (K, S, N) masks (paper Sec. IV-E).
 
     Each subset re-filters slot t from the same state ``before`` (K) and a_{t−1}, with only the
@@ -136,13 +209,20 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     (common random numbers), so Q̂(B) − Q̂(B ∖ {n}) is the effect of token n alone. With a
     ``critic``, γ^H (Π ĉ) V(s_H) is added: CIV (paper eq. CIV) is a difference of long-term
     returns, and H = 10 slots (5 s) is short of an episode.
+
+    ``draws`` = M gives (M, K, S): M independent draws of the noise per slot (each shared by
+    the slot's S subsets), rolled out in one batch of M·K·S starts; ``None`` the (K, S) of one
+    draw, the same numbers as ``draws=1`` for the same generator state.
     """
     from ..control import imagine
     from ..twin import TwinState
 
-    k, s, n = masks.shape
+    m = 1 if draws is None else int(draws)
+    k0, s, n = masks.shape
+    k = m * k0  # draw-major: row d·K + i is draw d of slot i
 
     def spread(x: Tensor) -> Tensor:
+        x = x.repeat(m, *[1] * (x.dim() - 1)) if m > 1 else x
         return x[:, None].expand(k, s, *x.shape[1:]).reshape(k * s, *x.shape[1:])
 
     def shared(*shape: int) -> Tensor:
@@ -150,7 +230,8 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
         noise = noise.to(full_tokens.device)  # drawn on the generator's CPU, used on the device
         return noise.expand(shape[0], k, s, *shape[1:]).reshape(shape[0], k * s, *shape[1:])
 
-    received = masks.reshape(k * s, n).to(full_tokens.dtype)
+    received = (masks.repeat(m, 1, 1) if m > 1 else masks).reshape(k * s, n)
+    received = received.to(full_tokens.dtype)
     tokens = spread(full_tokens) * received.unsqueeze(-1)
     start, _, _ = twin.filter(TwinState(spread(before.h), spread(before.u)), spread(prev_action),
                               tokens, received, shared(1, twin.stoch)[0])
@@ -163,4 +244,4 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     q = (discounts * alive * twin.reward(after)).sum(0)
     if critic is not None:
         q = q + gamma ** horizon * alive[-1] * cont[-1] * critic(after[-1])
-    return q.reshape(k, s)
+    return q.reshape(k0, s) if draws is None else q.reshape(m, k0, s)
