@@ -7,6 +7,7 @@ formats and its figures as PNG and PDF, or prints one line saying which runs wou
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,7 @@ from rich.console import Console
 from rich.text import Text
 
 from wmcdt_cli.analysis.episodes import Logs, find_logs, load_logs
+from wmcdt_cli.analysis.gates import flag_untrained, untrained_gates
 from wmcdt_cli.analysis.render import FORMATS, latex, write_csv
 from wmcdt_cli.analysis.settings import settings_frame, settings_line
 from wmcdt_cli.analysis.stats import summarise
@@ -62,7 +64,9 @@ def write_report(paths: Iterable[Path], out_dir: Path, console: Console,
     paths = [Path(path) for path in paths]
     files = find_logs(paths)
     logs = load_logs(files)
-    problems = list(logs.problems)
+    untrained = untrained_gates(logs.train, logs.configs)
+    problems = [*logs.problems, *(u.warning() for u in untrained)]
+    logs = dataclasses.replace(logs, episodes=flag_untrained(logs.episodes, untrained))
     if not files:
         problems.append(f"no .mcap files found in {', '.join(map(str, paths)) or 'no paths'}")
     out_dir = Path(out_dir)
