@@ -291,3 +291,64 @@ def test_explore_adds_without_a_swap_where_the_budget_has_room():
     masks, explored = explore_outside(initial, np.ones((1, N)), np.full((1, N), 8), 96, 1.0,
                                       np.random.default_rng(0))
     assert explored[0] and masks[0, 0] == 1 and masks.sum() == 2
+
+
+# ---- determinism of the gate's targets --------------------------------------------------------
+
+def _learner(**settings):
+    from wmcdt_cli.methods import METHODS, MethodContext
+    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
+    from wmcdt_cli.world import WorldParams
+
+    context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": "civ"},
+                            budget=96, seed=0, gamma=0.99, runs_root=Path("/nonexistent"))
+    small = {"gate_batch": 2, "batch_size": 2, "sequence_length": 8, "prefill_steps": 8,
+             "imagine_starts": 16, "horizon": 3, "hidden_dim": 32}  # a fast update
+    agent = METHODS["wmcdt"](WorldParams(), context, **{**small, **settings})
+    torch.manual_seed(0)
+    agent.model = agent.new_model(SemanticEncoder(EncoderParams()))
+    learner = agent.make_learner(0.99, 0, 1000)
+    rng, enc = np.random.default_rng(0), agent.model.encoder.params
+    for _ in range(2):
+        learner.replay.add(np.zeros((enc.image_height_px, enc.image_width_px, 3), np.uint8),
+                           np.zeros(enc.proprio_dim, np.float32), np.ones(enc.num_tokens),
+                           np.zeros(enc.action_dim, np.float32), 0.0, True, True)
+        for t in range(12):
+            learner.replay.add(rng.integers(0, 255, (enc.image_height_px, enc.image_width_px, 3),
+                                            dtype=np.uint8),
+                               rng.normal(size=enc.proprio_dim).astype(np.float32),
+                               rng.integers(0, 2, enc.num_tokens),
+                               rng.uniform(-1, 1, enc.action_dim).astype(np.float32),
+                               float(rng.normal()), t < 11, False)
+        learner.replay.end_episode()
+    learner.model.alpha.fill_(1e-3)
+    return learner
+
+
+@pytest.mark.slow  # about 40 s on a loaded 2-core machine, 10 s idle
+def test_gate_targets_are_the_same_for_the_same_seed():
+    """Two learners of one seed give the same B*_t, CIV̂ and SE: every draw of the targets
+    (slots, exploration, imagination noise) comes from the learner's seeded generators."""
+    outs = []
+    for _ in range(2):
+        learner = _learner(civ_draws=3, civ_explore=0.5)
+        assert learner.gate_start == 200  # 0.2 of the 1,000 steps it was made for
+        batch = learner.batch()
+        outs.append(learner._gate(batch))
+    assert outs[0] == outs[1]
+    assert outs[0]["selector/civ_se_mean"] > 0 and 0 <= outs[0]["selector/explored"] <= 1
+
+
+@pytest.mark.slow
+def test_the_gate_step_counter_is_logged_and_checkpointed():
+    learner = _learner(gate_every=1, gate_start_steps=0)
+    metrics = learner.update()
+    assert metrics["selector/gate_steps"] == 1 and metrics["selector/gate_start"] == 0
+    assert "control/task_critic" in metrics  # the task-return critic of CIV̂'s bootstrap
+    state = learner.state_dict()
+    again = _learner(gate_every=1, gate_start_steps=0)
+    again.load_state_dict(state)
+    assert again.gate_steps == 1
+    del state["gate_steps"], state["optimizers"]["task_critic"]  # a checkpoint from before
+    again.load_state_dict(state)
+    assert again.gate_steps == 0
