@@ -263,6 +263,7 @@ def test_each_baseline_trains_deterministically(method, runner, tmp_path, monkey
     (["method=wmcdt", "selector=policy"], ["selector policy", "method wmcdt"]),
     (["method=ppo", "method.clip=0"], ["clip"]),
     (["method=ac", "method.gate_start_steps=-1"], ["gate_start_steps"]),
+    (["method=ppo", "method.gate_start_steps=null"], ["gate_start_steps=null", "count"]),
     (["method=mbpo", "method.elites=9"], ["elites"]),
     (["method=ac_rrl", "+method.horizon=3"], ["no parameter", "horizon"]),
 ])

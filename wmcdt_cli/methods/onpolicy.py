@@ -54,6 +54,9 @@ class A2cParams:
     gate_start_steps: int = 0  # env steps before the gate's log-probability enters the update
 
     def __post_init__(self):
+        if self.gate_start_steps is None:  # null means "a fraction of the run" for wmcdt, mbpo
+            raise ValueError("method.gate_start_steps=null (a fraction of the run) is for "
+                             "wmcdt and mbpo; give this method a count of env steps, e.g. 0")
         if self.gate_start_steps < 0:
             raise ValueError("gate_start_steps must be >= 0")
         if min(self.rollout_steps, self.hidden_dim, self.token_hidden, self.price_window) < 1:
