@@ -41,11 +41,15 @@ eval:
   selector: null
 civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true counterfactual gain
   states: 50               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
-  replicates: 4            # K channel futures per (slot, token), shared by the two arms
+  replicates: 8            # K random futures per (slot, token) (channel, wind, policy noise), shared by the arms
   horizon_slots: 40        # slots of the true closed-loop rollouts (20 s; default-world episodes last ~20-120)
   sample_prob: 0.1         # chance that a slot with a non-empty packet is sampled
   max_episodes: 200
   batch: 64                # rollouts played in lockstep, the agent batched across them (one env each)
+  protocols: [closed_loop, withhold_h]  # closed_loop: tokens keep flowing after t | withhold_h: none for method.horizon slots
+  policy: stochastic       # stochastic: the actor's sampling of training | deterministic: its mean (eval)
+  draws: 16                # M imagination draws averaged into CIV̂ and myopic VoI
+  placebo: true            # a placebo arm per token: slot t's action nudged as far as removing the token moves it
 train:                     # `wmcdt train` (learned methods); the CPU preset: about 1 h (stage 1 ~5 min, updates ~50 min)
   env_steps: 100000
   eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)

@@ -4,22 +4,21 @@ At N decision slots of evaluation episodes of a trained WM-CDT run, for every to
 sent subset B_t (paper Sec. V-F, Fig. civ):
 
 - the twin's CIV̂_{t,n}(B_t) = Q̂_t(B_t) − Q̂_t(B_t ∖ {n}) (H = method.horizon slots, plus the
-  critic's bootstrap when the run uses it), myopic VoI (the same with H = 1, no bootstrap),
-  and the encoder's saliency and confidence of token n;
-- the true gain: the real world and channel are forked with ``snapshot()`` before the uplink,
-  and the trained closed loop plays ``civ.horizon_slots`` slots from slot t once with B_t and
-  once with B_t ∖ {n}, everything else unchanged. Each of ``civ.replicates`` replicates gives
-  the channel a fresh random future that both arms share (common random numbers). The gain is
-  the mean difference of discounted task returns, with its standard error.
+  critic's bootstrap when the run uses it), averaged over ``civ.draws`` imagination draws;
+  myopic VoI (the same with H = 1, no bootstrap); the encoder's saliency and confidence;
+- the true gain under each protocol of ``civ.protocols`` (``civ_truth``): the real world and
+  channel are forked before the uplink and the trained closed loop plays ``civ.horizon_slots``
+  slots once with B_t and once with B_t ∖ {n}, in each of ``civ.replicates`` replicates that
+  share every random future between the arms (channel, wind, the ``civ.policy``'s noise);
+- a placebo arm per token: B_t sent, slot t's action nudged in a random direction by as much
+  as removing n moves it, which calibrates what a gain of "no information" looks like.
 
 Every pair is a ``/civ`` record of ``civ-corr.mcap`` in the run directory; the reduction
-(``analysis.civ``) reads only that log.
+(``analysis.civ``) reads only that log. docs/civ.md defines every field.
 """
 
 from __future__ import annotations
 
-import copy
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,140 +28,77 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from .channel import make_channel
+from .civ_truth import (
+    POLICIES,
+    PROTOCOLS,
+    Lane,
+    action_changes,
+    closed_loop_return,
+    closed_loop_returns,
+    fork_rollouts,
+    gain_summary,
+    outcome_flips,
+    random_directions,
+    true_gains,
+)
 from .errors import UserError
 from .evaluate import agent_seed, build_components, package_versions
 from .loop import send_packet
-from .methods.base import Packet, act_many, packet_many
 from .runlog import McapSink, RunLog
-from .selection import packet_bits, twin_returns
+from .selection import twin_returns
 from .semantics import confidence, saliency
 from .twin import TwinState
 from .world import UAVWorldEnv
+
+__all__ = ["CivCorrParams", "civ_corr", "civ_preflight", "closed_loop_return",
+           "closed_loop_returns", "token_values", "true_gains"]
 
 LOG_NAME = "civ-corr.mcap"
 
 
 @dataclass(frozen=True)
 class CivCorrParams:
-    """``civ`` config block: how many slots, replicates and slots of true rollout."""
+    """``civ`` config block: slots, replicates, rollout slots, protocols, policy and draws."""
 
     states: int = 50
-    replicates: int = 4
+    replicates: int = 8
     horizon_slots: int = 40
     sample_prob: float = 0.1
     max_episodes: int = 200
     batch: int = 64  # rollouts played in lockstep (one env each), the agent batched across them
+    protocols: tuple[str, ...] = PROTOCOLS
+    policy: str = "stochastic"
+    draws: int = 16  # M imagination draws of CIV̂ (and myopic VoI)
+    placebo: bool = True
 
     def __post_init__(self):
         if min(self.states, self.replicates, self.horizon_slots, self.max_episodes,
-               self.batch) < 1:
-            raise ValueError("civ.states, civ.replicates, civ.horizon_slots, civ.max_episodes "
-                             "and civ.batch must be >= 1")
+               self.batch, self.draws) < 1:
+            raise ValueError("civ.states, civ.replicates, civ.horizon_slots, civ.max_episodes, "
+                             "civ.batch and civ.draws must be >= 1")
         if not 0.0 < self.sample_prob <= 1.0:
             raise ValueError(f"civ.sample_prob must be in (0, 1], got {self.sample_prob}")
-
-
-# ---- the true counterfactual gain -----------------------------------------------------------
-def _send(env, packet_mask: np.ndarray, codes: np.ndarray, lengths: np.ndarray, info: dict,
-          header: np.ndarray | None = None, header_bits: int = 0):
-    """Send an intervened packet: ``packet_mask``'s tokens and, where given, the header."""
-    bits = packet_bits(packet_mask, lengths) + (header_bits if header is not None else 0)
-    return send_packet(env, Packet(packet_mask, codes, bits, None, header), info,
-                       len(packet_mask))
-
-
-def _header(agent, obs: dict) -> tuple[np.ndarray | None, int]:
-    """The header the agent would send with ``obs`` and its bits ((None, 0) without one)."""
-    from .semantics import header_features
-
-    header = getattr(agent, "header", None)
-    if header is None or not header.bits:
-        return None, 0
-    return header_features(np.asarray(obs["proprio"])[None], header)[0], header.bits
-
-
-def closed_loop_returns(envs: list, agent, state, obs: dict, info: dict, masks: list[np.ndarray],
-                        codes: np.ndarray, lengths: np.ndarray, horizon: int,
-                        gamma: float) -> np.ndarray:
-    """Σ_{τ<horizon} γ^τ r_{t+τ} of each lane i: ``envs[i]`` (at the fork, before slot t's
-    uplink) sends ``masks[i]`` at slot t and later what the agent selects. The lanes play in
-    lockstep, so that the agent's per-slot work is one batch (``act_many``, ``packet_many``)."""
-    n = len(envs)
-    states = [copy.deepcopy(state) for _ in range(n)]
-    header = _header(agent, obs)
-    receptions = [_send(env, m, codes, lengths, info, *header)
-                  for env, m in zip(envs, masks, strict=True)]
-    observations, infos = [obs] * n, [info] * n
-    totals, live, discount = np.zeros(n), list(range(n)), 1.0
-    for tau in range(horizon):
-        stepped, actions = act_many(agent, [states[i] for i in live],
-                                    [observations[i] for i in live], [infos[i] for i in live],
-                                    [receptions[i] for i in live])
-        still = []
-        for i, new, action in zip(live, stepped, actions, strict=True):
-            states[i] = new
-            observations[i], reward, terminated, truncated, infos[i] = envs[i].step(action)
-            totals[i] += discount * reward
-            if not (terminated or truncated):
-                still.append(i)
-        discount *= gamma
-        live = still
-        if not live or tau == horizon - 1:
-            break
-        selected, packets = packet_many(agent, [states[i] for i in live],
-                                        [observations[i] for i in live])
-        for i, new, packet in zip(live, selected, packets, strict=True):
-            states[i] = new
-            receptions[i] = send_packet(envs[i], packet, infos[i], len(packet.mask))
-    return totals
-
-
-def closed_loop_return(env, agent, state, obs: dict, info: dict, mask: np.ndarray,
-                       codes: np.ndarray, lengths: np.ndarray, horizon: int,
-                       gamma: float) -> float:
-    """One lane of :func:`closed_loop_returns`: slot t sends ``mask``, later slots what the
-    agent selects."""
-    return float(closed_loop_returns([env], agent, state, obs, info, [mask], codes, lengths,
-                                     horizon, gamma)[0])
-
-
-def true_gains(env, agent, state, obs: dict, info: dict, mask: np.ndarray, codes: np.ndarray,
-               members: np.ndarray, horizon: int, gamma: float, replicates: int,
-               seed: int, lanes: list | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(mean, standard error, per-replicate) of G(B) − G(B ∖ {n}) for each n in ``members``.
-
-    Every (replicate, arm) rollout starts from a fork of ``env``'s current state (before slot
-    t's uplink); replicate k reseeds the channel's future with the same seed in every arm.
-    ``lanes`` are envs of the same world and channel, played ``len(lanes)`` rollouts at a
-    time in lockstep; without them the rollouts run one by one on ``env``, which is restored
-    afterwards either way.
-    """
-    snap, lengths = env.snapshot(), agent.lengths(codes)
-    arms = [mask] + [np.where(np.arange(len(mask)) == n, 0, mask) for n in members]
-    jobs = [(k, a) for k in range(replicates) for a in range(len(arms))]
-    pool = lanes or [env]
-    returns = np.zeros((replicates, len(arms)))
-    for start in range(0, len(jobs), len(pool)):
-        batch = jobs[start:start + len(pool)]
-        for lane, (k, _) in zip(pool, batch, strict=False):
-            lane.restore(snap)
-            lane.reseed_channel(int(np.random.SeedSequence([seed, k]).generate_state(1)[0]))
-        totals = closed_loop_returns(pool[:len(batch)], agent, state, obs, info,
-                                     [arms[a] for _, a in batch], codes, lengths, horizon, gamma)
-        for (k, a), total in zip(batch, totals, strict=True):
-            returns[k, a] = total
-    env.restore(snap)
-    gains = returns[:, :1] - returns[:, 1:]
-    se = gains.std(0, ddof=1) / math.sqrt(replicates) if replicates > 1 \
-        else np.full(len(members), np.nan)
-    return gains.mean(0), se, gains
+        protocols = tuple(self.protocols)
+        object.__setattr__(self, "protocols", protocols)
+        if not protocols or len(set(protocols)) != len(protocols) or \
+                not set(protocols) <= set(PROTOCOLS):
+            raise ValueError(f"civ.protocols={list(protocols)}; give a non-empty list of "
+                             f"distinct names from {list(PROTOCOLS)}")
+        if self.policy not in POLICIES:
+            raise ValueError(f"civ.policy={self.policy}; use one of {list(POLICIES)}")
+        if not isinstance(self.placebo, bool):
+            raise ValueError(f"civ.placebo={self.placebo}; use true or false")
 
 
 # ---- the estimates ------------------------------------------------------------------------------
 @torch.no_grad()
 def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
-                 gamma: float, generator: torch.Generator) -> dict[str, np.ndarray]:
-    """CIV̂, myopic VoI, saliency and confidence of each token of ``members`` at this slot."""
+                 gamma: float, generator: torch.Generator, draws: int = 1) -> dict:
+    """CIV̂, myopic VoI (each the mean of ``draws`` imagination draws, the draws as
+    ``<name>_draws`` (M, |members|)), saliency and confidence of each token of ``members``.
+
+    The M draws are M rows of one ``twin_returns`` batch: each row draws its own noise (rows
+    are independent), while the subsets of one row share it (common random numbers)."""
     model, p = agent.model, agent.params
     image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
     proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
@@ -172,16 +108,21 @@ def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
     full = encoder.tokens(z_q)
     subsets = np.repeat(mask[None], 1 + len(members), axis=0)
     subsets[1 + np.arange(len(members)), members] = 0
-    masks = torch.from_numpy(subsets[None].astype(np.float32))
-    before = TwinState(state["twin"].h, state["twin"].u)
+    masks = torch.from_numpy(np.repeat(subsets[None], draws, 0).astype(np.float32))
+    h, u = state["twin"].h, state["twin"].u
+    before = TwinState(h.expand(draws, *h.shape[1:]), u.expand(draws, *u.shape[1:]))
+    action = state["action"].expand(draws, -1)
+    tokens = full.expand(draws, *full.shape[1:])
     critic = model.ac.slow_critic if p.civ_bootstrap else None
 
     def q(horizon: int, bootstrap) -> np.ndarray:
-        out = twin_returns(model.twin, model.ac.actor, before, state["action"], full, masks,
-                           horizon, gamma, generator, bootstrap)[0].numpy()
-        return out[0] - out[1:]
+        out = twin_returns(model.twin, model.ac.actor, before, action, tokens, masks,
+                           horizon, gamma, generator, bootstrap).numpy()
+        return out[:, :1] - out[:, 1:]
 
-    return {"civ": q(p.horizon, critic), "myopic_voi": q(1, None),
+    civ, myopic = q(p.horizon, critic), q(1, None)
+    return {"civ": civ.mean(0), "civ_draws": civ, "myopic_voi": myopic.mean(0),
+            "myopic_voi_draws": myopic,
             "saliency": saliency(encoder, z_q)[0].numpy()[members],
             "confidence": confidence(z_e, encoder.codebook, 1.0)[0].numpy()[members]}
 
@@ -254,6 +195,10 @@ class _Sampler:
         self.gamma, self.seed = float(cfg.gamma), int(cfg.seed)
         self.seed_base = int(cfg.eval.seed_base)
         self.rng = np.random.default_rng([self.seed, 0xC1F])
+        # its own stream, so that the placebo changes neither the sampled slots nor the seeds
+        self.placebo_rng = np.random.default_rng([self.seed, 0x91AC])
+        self.hold = int(agent.params.horizon)  # withhold_h: the twin's H slots
+        self.wind_mps = float(env.params.wind.gust_mps)
         self.generator = torch.Generator().manual_seed(self.seed)
         self.sampled = self.pairs = 0
 
@@ -276,16 +221,61 @@ class _Sampler:
     def _measure(self, out, episode, t, state, obs, info, packet, members) -> None:
         p = self.params
         values = token_values(self.agent, state, obs, packet.mask, members, self.gamma,
-                              self.generator)
-        mean, se, _ = true_gains(self.env, self.agent, state, obs, info, packet.mask,
-                                 packet.codes, members, p.horizon_slots, self.gamma,
-                                 p.replicates, int(self.rng.integers(2**31)), self.lanes)
+                              self.generator, p.draws)
+        nudges = action_changes(self.agent, state, obs, info, packet.mask, packet.codes, members)
+        directions = random_directions(self.placebo_rng, len(members))
+        truth = self._truth(state, obs, info, packet, members, nudges[:, None] * directions)
         for i, n in enumerate(members):
-            out.write("/civ", {"sample": self.sampled, "episode": episode, "t": t,
-                               "token": int(n), "set_size": len(members),
-                               **{k: float(v[i]) for k, v in values.items()},
-                               "true_gain": float(mean[i]), "true_gain_se": float(se[i]),
-                               "replicates": p.replicates, "horizon_slots": p.horizon_slots})
+            record = {"sample": self.sampled, "episode": episode, "t": t, "token": int(n),
+                      "set_size": len(members),
+                      **{k: float(v[i]) for k, v in values.items() if v.ndim == 1},
+                      **{k: v[:, i].tolist() for k, v in values.items() if v.ndim == 2},
+                      "nudge_norm": float(nudges[i]),
+                      **{k: v[i] if np.ndim(v) == 1 else v[:, i].tolist()
+                         for k, v in truth.items()},
+                      "replicates": p.replicates, "horizon_slots": p.horizon_slots,
+                      "draws": p.draws, "policy": p.policy, "protocols": list(p.protocols),
+                      "withhold_slots": self.hold, "wind_gust_mps": self.wind_mps}
+            first = p.protocols[0]
+            record["true_gain"] = record[f"true_gain_{first}"]
+            record["true_gain_se"] = record[f"true_gain_se_{first}"]
+            out.write("/civ", _plain(record))
         self.sampled, self.pairs = self.sampled + 1, self.pairs + len(members)
         if self.progress is not None:
             self.progress(self.sampled, self.pairs)
+
+    def _truth(self, state, obs, info, packet, members, nudges) -> dict[str, np.ndarray]:
+        """Every protocol's gains, flips and placebo gains, all lanes of the slot in one fork:
+        per protocol the base arm B_t, then B_t ∖ {n} and the placebos of each n."""
+        p, mask, m = self.params, packet.mask, len(members)
+        lanes, where = [], {}
+        for protocol in p.protocols:
+            hold = self.hold if protocol == "withhold_h" else 0
+            where[protocol] = len(lanes)
+            lanes.append(Lane(mask, hold))
+            lanes += [Lane(np.where(np.arange(len(mask)) == n, 0, mask), hold) for n in members]
+            if p.placebo:
+                lanes += [Lane(mask, hold, nudge) for nudge in nudges]
+        returns, outcomes = fork_rollouts(self.env, self.agent, state, obs, info, lanes,
+                                          packet.codes, p.horizon_slots, self.gamma,
+                                          p.replicates, int(self.rng.integers(2**31)),
+                                          self.lanes, p.policy)
+        truth: dict[str, np.ndarray] = {}
+        for protocol, base in where.items():
+            arms = list(range(base + 1, base + 1 + m))
+            gain = gain_summary(returns, base, arms)
+            truth |= {f"true_gain_{protocol}": gain["mean"], f"true_gain_se_{protocol}":
+                      gain["se"], f"gains_{protocol}": gain["gains"],
+                      f"flips_{protocol}": outcome_flips(outcomes, base, arms)}
+            if p.placebo:
+                arms = list(range(base + 1 + m, base + 1 + 2 * m))
+                placebo = gain_summary(returns, base, arms)
+                truth |= {f"placebo_gain_{protocol}": placebo["mean"],
+                          f"placebo_gains_{protocol}": placebo["gains"],
+                          f"placebo_flips_{protocol}": outcome_flips(outcomes, base, arms)}
+        return truth
+
+
+def _plain(record: dict) -> dict:
+    """numpy scalars to Python numbers (the JSON log's types)."""
+    return {k: v.item() if isinstance(v, np.generic) else v for k, v in record.items()}

@@ -228,7 +228,7 @@ def _civ_task(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
     from rich.progress import Progress
 
-    from .analysis.civ import civ_markdown, load_civ, write_civ_report
+    from .analysis.civ import civ_markdown, load_civ, reliability_table, write_civ_report
     from .civ_corr import civ_corr
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
@@ -248,7 +248,7 @@ def _civ_task(cfg: DictConfig) -> None:
              "civ.sample_prob or civ.max_episodes")
     table, _ = write_civ_report(pairs, run_dir / "civ-corr")
     out = Console()
-    out.print(civ_markdown(table), soft_wrap=True)
+    out.print(civ_markdown(table, reliability_table(pairs)), soft_wrap=True)
     out.print(f"{result.states} slots, {result.pairs} token pairs in {result.wall_s:.0f} s; "
               f"log: {result.log_path}; table and figure: {run_dir / 'civ-corr'}.{{md,csv,tex,"
               "png,pdf}", soft_wrap=True)
@@ -260,7 +260,7 @@ def civ_corr_command(
     run: Annotated[Path | None, typer.Option(help="Trained WM-CDT run directory.")] = None,
     states: Annotated[int | None, typer.Option(help="Decision slots to sample (N).")] = None,
     replicates: Annotated[
-        int | None, typer.Option(help="Channel futures per token (K).")
+        int | None, typer.Option(help="Random futures per token (K): channel, wind, policy.")
     ] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing civ-corr.mcap.")] = False,
 ) -> None:

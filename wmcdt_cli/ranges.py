@@ -75,6 +75,7 @@ RANGES: dict[str, Range] = {
     "train.checkpoint_every": COUNT, "train.threads": COUNT, "log.image_stride": COUNT,
     "civ.states": COUNT, "civ.replicates": COUNT, "civ.horizon_slots": COUNT,
     "civ.sample_prob": DISCOUNT, "civ.max_episodes": COUNT, "civ.batch": COUNT,
+    "civ.draws": COUNT,
     # channel-map and report
     "altitudes_m": POSITIVE, "grid_m": POSITIVE, "payload_bits": COUNT, "samples": COUNT,
     "convergence_level": REAL,
@@ -85,6 +86,7 @@ RANGES: dict[str, Range] = {
     "world.border_margin_m": NONNEG, "world.reward.success_reward": REAL,
     "world.reward.*_penalty": NONNEG, "world.camera.*_px": at_least(4),
     "world.camera.fov_deg": Range(0, 180, low_open=True, high_open=True),
+    "world.wind.gust_mps": NONNEG,  # 0: no wind
     "world.*": POSITIVE,  # lengths, speeds, times, radii
     # channel
     "channel.bs_xy_m": REAL, "channel.tx_power_dbm": REAL, "channel.*_gain_dbi": REAL,

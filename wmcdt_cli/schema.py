@@ -51,11 +51,15 @@ class TrainLoopSchema:
 @dataclass
 class CivSchema:
     states: int = 50
-    replicates: int = 4
+    replicates: int = 8
     horizon_slots: int = 40
     sample_prob: float = 0.1
     max_episodes: int = 200
     batch: int = 64
+    protocols: list[str] = field(default_factory=lambda: ["closed_loop", "withhold_h"])
+    policy: str = "stochastic"
+    draws: int = 16
+    placebo: bool = True
 
 
 @dataclass

@@ -36,3 +36,7 @@ camera:
   fog_m: 100.0
   beacon_radius_m: 1.5
   beacon_height_m: 80.0
+# Wind (off here): horizontal gusts, a per-slot Ornstein-Uhlenbeck velocity (docs/world.md,
+# "Wind"). Added on the command line, not listed here, so that the config of every existing
+# run and stage-1 encoder stays what it was: +world.wind.gust_mps=2.0 (stationary std per
+# axis, m/s; 0 = off) and +world.wind.correlation_s=2.0 (default 2 s).

@@ -16,6 +16,7 @@ from .params import WorldParams, validate, world_params_from_dict
 from .physics import BodyState, Physics, lag_gain, out_of_area, wrap_angle
 from .render import FirstPersonCamera, build_scene
 from .topdown import draw_overlay, obstacle_map
+from .wind import Gusts
 
 PROPRIO_NAMES = (
     "goal_distance_m",
@@ -41,6 +42,7 @@ class WorldSnapshot:
     rng_state: dict
     trajectory: tuple[tuple[float, float], ...]
     channel: Any = None
+    wind: Any = None
 
 
 class UAVWorldEnv(gym.Env):
@@ -150,6 +152,7 @@ class UAVWorldEnv(gym.Env):
         self._blank = np.zeros((cam.height_px, cam.width_px, 3), np.uint8)
         self._scale = np.array([p.max_forward_mps, p.max_vertical_mps, p.max_yaw_rate_radps])
         self._gain = lag_gain(p.slot_s / p.substeps, p.response_time_s)
+        self._wind = Gusts(p.wind, p.slot_s)
         self.layout: Layout | None = None
         self._map: np.ndarray | None = None
 
@@ -175,6 +178,9 @@ class UAVWorldEnv(gym.Env):
         channel_seed = int(self.np_random.integers(2**63))
         if self.channel is not None:
             self.channel.reset(layout, channel_seed, x0, y0, z0)
+        if self._wind.enabled:  # seeded from the channel's seed: np_random is not touched
+            seed_seq = np.random.SeedSequence([channel_seed, 0x57D])
+            self._wind.reset(int(seed_seq.generate_state(1)[0]))
         self._slot = 0
         self._distance = self._goal_distance(self._body)
         self._terminated = self._truncated = False
@@ -208,13 +214,15 @@ class UAVWorldEnv(gym.Env):
         body, collision, success = self._body, False, False
         for _ in range(p.substeps):
             body = self._advance(body, command, dt)
-            body, collision = self.physics.substep(body, dt)
+            body, collision = self.physics.substep(body, dt, self._wind.gust)
             collision = collision or out_of_area(body.x_m, body.y_m, p.uav_radius_m, p.area_size_m)
             success = not collision and self._goal_distance(body) <= p.success_radius_m
             if collision or success:
                 break
         self._body = body
         self._slot += 1
+        if self._wind.enabled:
+            self._wind.advance()
         distance = self._goal_distance(body)
         w = p.reward
         reward = (
@@ -337,6 +345,7 @@ class UAVWorldEnv(gym.Env):
             rng_state=copy.deepcopy(self.np_random.bit_generator.state),
             trajectory=tuple(self._trajectory),
             channel=self.channel.snapshot() if self.channel is not None else None,
+            wind=self._wind.snapshot(),
         )
 
     def restore(self, snap: WorldSnapshot) -> None:
@@ -351,12 +360,18 @@ class UAVWorldEnv(gym.Env):
         self._trajectory = list(snap.trajectory)
         if self.channel is not None:
             self.channel.restore(snap.channel)
+        self._wind.restore(snap.wind)
 
     def reseed_channel(self, seed: int) -> None:
         """Give the uplink a fresh random future from ``seed`` (e.g. after ``restore``, so that
         forks of one state see different channel futures); its current state is kept."""
         if self.channel is not None:
             self.channel.reseed(seed)
+
+    def reseed_wind(self, seed: int) -> None:
+        """Give the wind gusts a fresh random future from ``seed`` (no-op without wind)."""
+        if self._wind.enabled:
+            self._wind.reseed(seed)
 
     def observation(self) -> dict[str, np.ndarray]:
         """The observation of the current state (e.g. right after ``restore``)."""

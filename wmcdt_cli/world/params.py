@@ -52,6 +52,20 @@ class CameraParams:
 
 
 @dataclass(frozen=True)
+class WindParams:
+    """Horizontal wind gusts added to the UAV's ground velocity (docs/world.md, "Wind").
+
+    Per axis, an Ornstein-Uhlenbeck process sampled once per slot and held over its substeps:
+    g_{k+1} = φ g_k + gust_mps·√(1 − φ²)·ε_k, φ = exp(−slot_s / correlation_s), so that
+    gust_mps is the stationary standard deviation. gust_mps = 0 turns wind off: the world is
+    then the windless one, bit for bit.
+    """
+
+    gust_mps: float = 0.0
+    correlation_s: float = 2.0
+
+
+@dataclass(frozen=True)
 class WorldParams:
     """Area, episode, vehicle and control bounds of the 2.5D world."""
 
@@ -76,6 +90,7 @@ class WorldParams:
     reward: RewardParams = field(default_factory=RewardParams)
     layout: LayoutParams = field(default_factory=LayoutParams)
     camera: CameraParams = field(default_factory=CameraParams)
+    wind: WindParams = field(default_factory=WindParams)
 
 
 def _build(cls: type, values: dict[str, Any]) -> Any:
@@ -99,6 +114,7 @@ _NESTED = {
     (WorldParams, "reward"): RewardParams,
     (WorldParams, "layout"): LayoutParams,
     (WorldParams, "camera"): CameraParams,
+    (WorldParams, "wind"): WindParams,
 }
 
 
@@ -135,6 +151,8 @@ def validate(p: WorldParams) -> None:
         ),
         (p.camera.height_px >= 4 and p.camera.width_px >= 4, "world.camera image must be >= 4x4"),
         (0 < p.camera.fov_deg < 180, "world.camera.fov_deg must be in (0, 180)"),
+        (p.wind.gust_mps >= 0, "world.wind.gust_mps must be >= 0 (0: no wind)"),
+        (p.wind.correlation_s > 0, "world.wind.correlation_s must be > 0"),
     ]
     for ok, message in checks:
         if not ok:

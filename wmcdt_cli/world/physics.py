@@ -98,11 +98,16 @@ class Physics:
         self._data["z_m"] = state.z_m
         self._data["collided"] = False
 
-    def substep(self, state: BodyState, dt_s: float) -> tuple[BodyState, bool]:
-        """Advance the body by ``dt_s`` at the velocities held in ``state``; report a collision."""
+    def substep(self, state: BodyState, dt_s: float,
+                wind_xy_mps=(0.0, 0.0)) -> tuple[BodyState, bool]:
+        """Advance the body by ``dt_s`` at the velocities held in ``state`` plus the wind
+        (ground velocity = airspeed + wind); report a collision."""
         body = self.body
         c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
-        body.velocity = (state.v_forward_mps * c, state.v_forward_mps * s)
+        vx, vy = state.v_forward_mps * c, state.v_forward_mps * s
+        if wind_xy_mps[0] or wind_xy_mps[1]:  # windless: the velocity exactly as before
+            vx, vy = vx + float(wind_xy_mps[0]), vy + float(wind_xy_mps[1])
+        body.velocity = (vx, vy)
         body.angular_velocity = state.yaw_rate_radps
         self._data["z_m"] = state.z_m
         self._data["collided"] = False

@@ -1,0 +1,96 @@
+"""Reliability statistics of the CIV measurement: split-half reliability, the attenuation
+ceiling, the placebo calibration and the paired bootstrap of two rank correlations.
+
+Pure functions of arrays; ``analysis.civ`` feeds them the ``/civ`` records.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .robust import pearson, spearman
+
+
+def spearman_brown(r_half: float) -> float:
+    """Spearman-Brown prophecy for doubling the length: ρ = 2 r / (1 + r).
+
+    The reliability of the full (two-half) mean from the correlation r of its two halves."""
+    if not math.isfinite(r_half) or r_half <= -1.0:
+        return math.nan
+    return 2.0 * r_half / (1.0 + r_half)
+
+
+def split_half(draws: np.ndarray) -> float:
+    """Split-half reliability of per-item means, Spearman-Brown corrected (Pearson-based).
+
+    ``draws`` (items, K): K repeated measurements of each item (replicates, imagination draws).
+    The halves are the even and the odd columns (disjoint, K//2 each; an odd last column is
+    left out); r = Pearson(mean of half A, mean of half B) over items; ρ = 2r / (1 + r).
+    Under x_ik = s_i + e_ik with Var s = σ_s² and independent Var e = σ_e² this estimates
+    σ_s² / (σ_s² + σ_e² / K'), K' = 2·(K//2): the reliability of the mean of K' columns.
+    NaN with fewer than 2 columns or 3 items.
+    """
+    x = np.asarray(draws, np.float64)
+    if x.ndim != 2 or x.shape[1] < 2 or x.shape[0] < 3:
+        return math.nan
+    k = 2 * (x.shape[1] // 2)
+    a, b = x[:, 0:k:2].mean(1), x[:, 1:k:2].mean(1)
+    return spearman_brown(pearson(a, b))
+
+
+def attenuation_ceiling(rho_x: float, rho_y: float) -> float:
+    """Spearman's (1904) ceiling on an observed correlation: |r_xy| ≤ √(ρ_xx' · ρ_yy').
+
+    Two measures with reliabilities ρ_x, ρ_y cannot correlate more than this even when their
+    true scores agree perfectly. A reliability ≤ 0 gives 0; NaN stays NaN."""
+    if not (math.isfinite(rho_x) and math.isfinite(rho_y)):
+        return math.nan
+    return math.sqrt(max(rho_x, 0.0) * max(rho_y, 0.0))
+
+
+def placebo_calibration(true_gains: np.ndarray, placebo_gains: np.ndarray,
+                        level: float = 0.95) -> dict[str, float]:
+    """The spread of the true gains and the placebo gains (standard deviations over pairs), the
+    placebo's central ``level`` range [lo, hi], and the fraction of true gains outside it."""
+    g = np.asarray(true_gains, np.float64)
+    p = np.asarray(placebo_gains, np.float64)
+    g, p = g[np.isfinite(g)], p[np.isfinite(p)]
+    if g.size < 2 or p.size < 2:
+        return {"gain_sd": math.nan, "placebo_sd": math.nan, "placebo_low": math.nan,
+                "placebo_high": math.nan, "beyond_placebo": math.nan}
+    tail = (1.0 - level) / 2.0
+    lo, hi = np.quantile(p, [tail, 1.0 - tail])
+    return {"gain_sd": float(g.std(ddof=1)), "placebo_sd": float(p.std(ddof=1)),
+            "placebo_low": float(lo), "placebo_high": float(hi),
+            "beyond_placebo": float(np.mean((g < lo) | (g > hi)))}
+
+
+def spearman_difference_ci(a: np.ndarray, b: np.ndarray, gain: np.ndarray,
+                           clusters: np.ndarray | None = None, reps: int = 2000,
+                           level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """(point, low, high): Spearman(a, gain) − Spearman(b, gain) with a paired percentile
+    bootstrap (Efron & Tibshirani 1993, ch. 13): each replicate resamples the same rows for
+    both correlations. With ``clusters`` (e.g. the measured slot of each pair) whole clusters
+    are resampled: the tokens of one slot share its fork and are not independent."""
+    a, b, g = (np.asarray(v, np.float64) for v in (a, b, gain))
+    ok = np.isfinite(a) & np.isfinite(b) & np.isfinite(g)
+    a, b, g = a[ok], b[ok], g[ok]
+    groups = np.arange(a.size) if clusters is None else np.asarray(clusters)[ok]
+    point = spearman(a, g) - spearman(b, g)
+    if a.size < 3:
+        return point, math.nan, math.nan
+    names, index = np.unique(groups, return_inverse=True)
+    members = [np.flatnonzero(index == c) for c in range(len(names))]
+    rng = np.random.default_rng(seed)
+    stats = np.empty(reps)
+    for r in range(reps):
+        rows = np.concatenate([members[c] for c in rng.integers(0, len(members), len(members))])
+        stats[r] = spearman(a[rows], g[rows]) - spearman(b[rows], g[rows])
+    stats = stats[np.isfinite(stats)]
+    if stats.size == 0:
+        return point, math.nan, math.nan
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(stats, [tail, 1.0 - tail])
+    return point, float(low), float(high)
