@@ -125,7 +125,7 @@ def test_a_truncated_civ_log_is_named_and_skipped(tmp_path):
 def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
     runner, root, _ = trained
     args = ["civ-corr", "--states", "2", "--replicates", "2", *TINY, "civ.horizon_slots=4",
-            "civ.sample_prob=1.0"]
+            "civ.sample_prob=1.0", "civ.draws=4"]
     result = invoke(runner, *args)
     assert result.exit_code == 0, result.output
     run = root / RUN
@@ -136,9 +136,23 @@ def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
                 "token", "set_size", "episode", "t"):
         assert key in record, key
     assert {r["sample"] for r in log.records["/civ"]} == {0, 1}
+    # both protocols, their per-replicate gains, flips and placebo; CIV̂ over M = 4 draws
+    for protocol in ("closed_loop", "withhold_h"):
+        for key in ("true_gain", "true_gain_se", "flips", "placebo_gain", "placebo_flips"):
+            assert f"{key}_{protocol}" in record, (key, protocol)
+        assert len(record[f"gains_{protocol}"]) == 2
+        assert len(record[f"placebo_gains_{protocol}"]) == 2
+        assert 0 <= record[f"flips_{protocol}"] <= 2
+    assert record["true_gain"] == record["true_gain_closed_loop"]
+    assert len(record["civ_draws"]) == 4
+    assert record["civ"] == pytest.approx(np.mean(record["civ_draws"]), abs=1e-6)
+    assert record["policy"] == "stochastic" and record["nudge_norm"] >= 0.0
     for suffix in (".md", ".csv", ".tex", ".png", ".pdf"):
         assert (run / f"civ-corr{suffix}").stat().st_size > 0, suffix
-    assert "Pearson" in result.output
+    for suffix in (".md", ".csv", ".tex"):
+        assert (run / f"civ-corr-reliability{suffix}").stat().st_size > 0, suffix
+    assert "Pearson" in result.output and "ceiling" in result.output
+    assert "withhold_h" in result.output and "placebo" in result.output
     again = invoke(runner, *args)
     assert_one_line_error(again, "civ-corr.mcap exists", "--force")
 
