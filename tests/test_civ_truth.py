@@ -16,6 +16,7 @@ from test_train import TINY, invoke
 from wmcdt_cli.analysis.civ import civ_table, reliability_table
 from wmcdt_cli.analysis.civ_stats import (
     attenuation_ceiling,
+    length_for,
     placebo_calibration,
     spearman_brown,
     spearman_difference_ci,
@@ -48,6 +49,8 @@ def test_split_half_reliability_matches_the_classical_closed_form():
     x = s[:, None] + rng.normal(0.0, 2.0, (20_000, 8))
     assert split_half(x) == pytest.approx(2 / 3, abs=0.01)
     assert spearman_brown(0.5) == pytest.approx(2 / 3)
+    # and back: ρ = 2/3 at K = 8 needs K' = 8 · 0.6 · (1/3) / ((2/3) · 0.4) = 6 for ρ = 0.6
+    assert length_for(2 / 3, 8, 0.6) == pytest.approx(6.0)
     assert math.isnan(split_half(x[:, :1]))  # one replicate: no halves
 
 

@@ -22,6 +22,7 @@ import polars as pl
 
 from wmcdt_cli.analysis.civ_stats import (
     attenuation_ceiling,
+    length_for,
     placebo_calibration,
     spearman_difference_ci,
     split_half,
@@ -118,6 +119,9 @@ def reliability_table(pairs: pl.DataFrame) -> pl.DataFrame:
                "replicates": _width(pairs, f"gains_{protocol}"),
                "rho_true": reliability(pairs, protocol), "rho_civ": reliability(pairs, "civ"),
                "rho_myopic_voi": reliability(pairs, "myopic_voi")}
+        draws = _width(pairs, "civ_draws")
+        row["k_for_0.6"] = length_for(row["rho_true"], row["replicates"])
+        row["m_for_0.6"] = length_for(row["rho_civ"], draws)
         placebo = f"placebo_gain_{protocol}"
         row |= placebo_calibration(gain, _floats(pairs, placebo) if placebo in pairs.columns
                                    else np.array([]))
@@ -168,14 +172,18 @@ def reliability_text(table: pl.DataFrame) -> TextTable:
              _number(r["placebo_sd"], 2),
              f"[{_number(r['placebo_low'], 2)}, {_number(r['placebo_high'], 2)}]",
              _number(r["beyond_placebo"]), _number(r["flips_rate"]),
-             _number(r["placebo_flips_rate"])] for r in table.iter_rows(named=True)]
+             _number(r["placebo_flips_rate"]), _number(r["k_for_0.6"], 0),
+             _number(r["m_for_0.6"], 0)] for r in table.iter_rows(named=True)]
     return TextTable(headers=["true gain", "pairs", "K", "ρ true gain", "ρ CIV̂", "ρ myopic VoI",
                               "gain sd", "placebo sd", "placebo 95 % range",
-                              "beyond placebo", "flips / replicate", "placebo flips"],
-                     right=[False] + [True] * 11, rows=rows,
+                              "beyond placebo", "flips / replicate", "placebo flips",
+                              "K for ρ = 0.6", "M for ρ = 0.6"],
+                     right=[False] + [True] * 13, rows=rows,
                      note="ρ: split-half reliability (even vs odd replicates or draws, Pearson, "
                           "Spearman-Brown corrected). beyond placebo: fraction of true gains "
-                          "outside the placebo gains' central 95 % range.")
+                          "outside the placebo gains' central 95 % range. K (M) for ρ = 0.6: "
+                          "the replicates (draws) the Spearman-Brown prophecy asks for a "
+                          "reliability of 0.6.")
 
 
 def civ_markdown(table: pl.DataFrame, reliability_rows: pl.DataFrame | None = None) -> str:

@@ -22,6 +22,17 @@ def spearman_brown(r_half: float) -> float:
     return 2.0 * r_half / (1.0 + r_half)
 
 
+def length_for(rho: float, k: int, target: float = 0.6) -> float:
+    """The number of repeats a mean needs for reliability ``target``, from reliability ``rho``
+    measured with ``k`` repeats (the Spearman-Brown prophecy solved for the length):
+    k' = k · target (1 − ρ) / (ρ (1 − target)). NaN when ρ is undefined or ≤ 0."""
+    if not math.isfinite(rho) or rho <= 0 or k < 1:
+        return math.nan
+    if rho >= 1:
+        return float(k)
+    return k * target * (1.0 - rho) / (rho * (1.0 - target))
+
+
 def split_half(draws: np.ndarray) -> float:
     """Split-half reliability of per-item means, Spearman-Brown corrected (Pearson-based).
 
