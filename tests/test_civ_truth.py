@@ -284,6 +284,7 @@ def test_identical_arms_have_zero_gain_under_every_random_future():
 @pytest.mark.parametrize(("override", "needle"), [
     ("civ.policy=greedy", "civ.policy"), ("civ.protocols=[closed_loop,bogus]", "civ.protocols"),
     ("civ.protocols=[]", "civ.protocols"), ("civ.draws=0", "civ.draws"),
+    ("--draws=0", "--draws 0"),
 ])
 def test_bad_civ_values_are_one_line_errors(runner, runs_root, override, needle):
     assert_one_line_error(invoke(runner, "civ-corr", *TINY, override), needle)

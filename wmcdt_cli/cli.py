@@ -262,17 +262,21 @@ def civ_corr_command(
     replicates: Annotated[
         int | None, typer.Option(help="Random futures per token (K): channel, wind, policy.")
     ] = None,
+    draws: Annotated[
+        int | None, typer.Option(help="Imagination draws averaged into CIV̂ (M).")
+    ] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing civ-corr.mcap.")] = False,
 ) -> None:
     """CIV̂, myopic VoI, saliency and confidence of sent tokens against their true
-    counterfactual gain: [bold]civ-corr.mcap[/] and a correlation table with a scatter."""
+    counterfactual gain under both protocols, with reliabilities and a placebo:
+    [bold]civ-corr.mcap[/], the correlation and reliability tables and a scatter."""
     from .launch import compose_checked, override_key, run_hydra, split_args
 
     try:
         flags, overrides = split_args(list(ctx.args))
         if not any(override_key(o) == "method" for o in overrides):
             overrides.insert(0, "method=wmcdt")
-        for name, value in (("states", states), ("replicates", replicates)):
+        for name, value in (("states", states), ("replicates", replicates), ("draws", draws)):
             if value is not None:
                 if value < 1:
                     raise UserError(f"--{name} {value}; give at least 1")
