@@ -40,7 +40,7 @@ eval:
   # (e.g. eval.selector=random); the log is then eval-budget=<U>-selector=<name>.mcap.
   selector: null
 civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true counterfactual gain
-  states: 50               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
+  states: 30               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
   replicates: 8            # K random futures per (slot, token) (channel, wind, policy noise), shared by the arms
   horizon_slots: 40        # slots of the true closed-loop rollouts (20 s; default-world episodes last ~20-120)
   sample_prob: 0.1         # chance that a slot with a non-empty packet is sampled

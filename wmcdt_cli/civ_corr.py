@@ -60,7 +60,7 @@ LOG_NAME = "civ-corr.mcap"
 class CivCorrParams:
     """``civ`` config block: slots, replicates, rollout slots, protocols, policy and draws."""
 
-    states: int = 50
+    states: int = 30  # ~8 s of one core per slot (easy world; docs/civ.md, "Cost")
     replicates: int = 8
     horizon_slots: int = 40
     sample_prob: float = 0.1

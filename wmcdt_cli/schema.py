@@ -50,7 +50,7 @@ class TrainLoopSchema:
 
 @dataclass
 class CivSchema:
-    states: int = 50
+    states: int = 30
     replicates: int = 8
     horizon_slots: int = 40
     sample_prob: float = 0.1
