@@ -212,3 +212,38 @@ def test_wmcdt_batched_act_and_packet_match_one_loop_at_a_time():
         state, action, _ = agent.act(states[i], observations[i], {}, receptions[i])
         np.testing.assert_allclose(actions[i], action, atol=1e-5)
         np.testing.assert_allclose(new[i]["twin"].h, state["twin"].h, atol=1e-5)
+
+
+def test_civ_estimates_read_the_header_in_both_arms(monkeypatch):
+    """With ``tokens.header=gps`` the twin was trained on N + 1 positions: CIV̂'s rollouts
+    must get the header at position N, sent in B_t and in every B_t ∖ {n}."""
+    import torch
+
+    import wmcdt_cli.civ_corr as civ_corr
+    from wmcdt_cli.methods.base import MethodContext
+    from wmcdt_cli.methods.wmcdt import WmcdtAgent, WmcdtModel
+    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
+
+    context = MethodContext(world={}, encoder={"proprio_film": False}, pretrain={},
+                            selector={"name": "civ"}, budget=96, seed=0, gamma=0.99,
+                            runs_root=None, header="gps")
+    agent = WmcdtAgent(WorldParams(), context)
+    agent.model = WmcdtModel(SemanticEncoder(EncoderParams(proprio_film=False)),
+                             agent.twin_params, agent.params, 1).eval()
+    env = UAVWorldEnv(WorldParams())
+    obs, info = env.reset(seed=1)
+    state, packet = agent.packet(agent.reset(info, 0), obs)
+    members = np.flatnonzero(packet.mask)
+    seen = {}
+    original = civ_corr.twin_returns
+
+    def spy(twin, actor, before, action, tokens, masks, *args, **kwargs):
+        seen.setdefault("shapes", (tokens.shape, masks.shape, masks[..., -1].unique()))
+        return original(twin, actor, before, action, tokens, masks, *args, **kwargs)
+
+    monkeypatch.setattr(civ_corr, "twin_returns", spy)
+    values = civ_corr.token_values(agent, state, obs, packet.mask, members, 0.99,
+                                   torch.Generator().manual_seed(0), draws=2)
+    tokens, masks, last = seen["shapes"]
+    assert tokens[-2] == masks[-1] == 33 and last.tolist() == [1.0]
+    assert values["civ"].shape == (len(members),) and np.isfinite(values["civ"]).all()

@@ -46,7 +46,7 @@ from .evaluate import agent_seed, build_components, package_versions
 from .loop import send_packet
 from .runlog import McapSink, RunLog
 from .selection import twin_returns
-from .semantics import confidence, saliency
+from .semantics import confidence, header_rows, saliency
 from .twin import TwinState
 from .world import UAVWorldEnv
 
@@ -108,12 +108,16 @@ def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
     full = encoder.tokens(z_q)
     subsets = np.repeat(mask[None], 1 + len(members), axis=0)
     subsets[1 + np.arange(len(members)), members] = 0
+    if agent.header.bits:  # the header rides in both arms, at position N as the twin reads it
+        row = header_rows(proprio.numpy(), agent.header, full.shape[-1]).to(full.dtype)
+        full = torch.cat([full, row[:, None]], dim=1)
+        subsets = np.concatenate([subsets, np.ones((len(subsets), 1), subsets.dtype)], axis=1)
     masks = torch.from_numpy(np.repeat(subsets[None], draws, 0).astype(np.float32))
     h, u = state["twin"].h, state["twin"].u
     before = TwinState(h.expand(draws, *h.shape[1:]), u.expand(draws, *u.shape[1:]))
     action = state["action"].expand(draws, -1)
     tokens = full.expand(draws, *full.shape[1:])
-    critic = model.ac.slow_critic if p.civ_bootstrap else None
+    critic = model.civ_critic(p)  # the bootstrap the run's gate uses (task or shaped V)
 
     def q(horizon: int, bootstrap) -> np.ndarray:
         out = twin_returns(model.twin, model.ac.actor, before, action, tokens, masks,
