@@ -155,6 +155,12 @@ def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
     assert "withhold_h" in result.output and "placebo" in result.output
     again = invoke(runner, *args)
     assert_one_line_error(again, "civ-corr.mcap exists", "--force")
+    # a killed measurement leaves its partial log: the next one keeps it aside and measures
+    (run / "civ-corr.mcap.tmp").write_bytes(b"partial")
+    forced = invoke(runner, *args, "--force")
+    assert forced.exit_code == 0, forced.output
+    assert (run / "civ-corr.mcap.tmp.stale-1").read_bytes() == b"partial"
+    assert read_topics(run / "civ-corr.mcap", ["/civ"]).complete
 
 
 def test_civ_corr_refuses_other_methods_and_untrained_runs(runner, runs_root):

@@ -45,6 +45,7 @@ from .errors import UserError
 from .evaluate import agent_seed, build_components, package_versions
 from .loop import send_packet
 from .runlog import McapSink, RunLog
+from .runs import set_aside_numbered
 from .selection import twin_returns
 from .semantics import confidence, header_rows, saliency
 from .twin import TwinState
@@ -174,6 +175,8 @@ def civ_corr(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> CivCor
     metadata = {"config": {"yaml": OmegaConf.to_yaml(cfg, resolve=True)},
                 "versions": package_versions()}
     tmp = run_dir / (LOG_NAME + ".tmp")
+    if tmp.exists():  # a killed measurement's partial log: kept, and measured again
+        log(f"an unfinished civ-corr log was moved to {set_aside_numbered(tmp, 'stale')}")
     out = RunLog([McapSink(tmp, metadata)])
     start = time.perf_counter()
     try:
