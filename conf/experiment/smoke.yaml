@@ -1,9 +1,10 @@
 # @package _global_
 # A first training run that shows learning: the easy world, a small stage 1 and 10,000 env
 # steps (`wmcdt train experiment=smoke`, then `wmcdt eval experiment=smoke method=wmcdt`).
-# The settings of WM-CDT's easy-world learning test (tests/test_learning.py, docs/results.md):
-# about 10 minutes on 2 idle cores, stage 1 included. `experiment=plumbing` is the 1-minute
-# version for tests of the toolchain.
+# The settings of WM-CDT's easy-world learning test (tests/test_learning.py, docs/results.md),
+# except that the gate starts at its default fraction of the run (2k env steps): 13.8 CPU-minutes,
+# stage 1 included (docs/performance.md, "A first run that learns"). `experiment=plumbing` is the
+# 1-minute version for tests of the toolchain.
 defaults:
   - override /world: easy
 experiment_name: smoke
