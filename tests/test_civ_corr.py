@@ -8,6 +8,7 @@ import math
 import numpy as np
 import polars as pl
 import pytest
+import torch
 from test_cli import assert_one_line_error
 from test_train import RUN, TINY, invoke, trained  # noqa: F401  (the module fixture)
 
@@ -37,6 +38,19 @@ class KnownAgent:
     def act(self, state, obs, info, reception=None):
         forward = reception is not None and reception.received[0] == 1
         return state, np.array([1.0 if forward else -1.0, 0.0, 0.0], np.float32), {}
+
+
+def _wmcdt_agent():
+    from wmcdt_cli.methods import METHODS, MethodContext
+    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
+    from wmcdt_cli.world import WorldParams
+
+    context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": "civ"},
+                            budget=96, seed=0, gamma=0.99, runs_root=None)
+    agent = METHODS["wmcdt"](WorldParams(), context)
+    torch.manual_seed(0)
+    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
+    return agent
 
 
 def _env(channel: str) -> UAVWorldEnv:
@@ -186,18 +200,10 @@ def test_lockstep_lanes_give_the_gains_of_one_by_one_rollouts():
 
 
 def test_wmcdt_batched_act_and_packet_match_one_loop_at_a_time():
-    import torch
-
     from wmcdt_cli.channel import Reception
-    from wmcdt_cli.methods import METHODS, MethodContext
     from wmcdt_cli.methods.base import act_many, packet_many
-    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
 
-    context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": "civ"},
-                            budget=96, seed=0, gamma=0.99, runs_root=None)
-    agent = METHODS["wmcdt"](WorldParams(), context)
-    torch.manual_seed(0)
-    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
+    agent = _wmcdt_agent()
     agent.explore = False
     env = _env("uav_fading")
     observations, states = [], []

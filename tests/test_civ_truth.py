@@ -10,6 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 import torch
+from test_civ_corr import KnownAgent, _wmcdt_agent
 from test_cli import assert_one_line_error
 from test_train import TINY, invoke
 
@@ -36,7 +37,6 @@ from wmcdt_cli.civ_truth import (
     outcome_flips,
     random_directions,
 )
-from wmcdt_cli.methods.base import Packet
 from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
 
 
@@ -165,22 +165,6 @@ def test_bad_wind_values_are_one_line_errors(runner, runs_root):
 
 
 # ---- the rollouts -------------------------------------------------------------------------------
-class KnownAgent:
-    """Sends tokens 0 and 1; flies forward if token 0 arrived, backward otherwise."""
-
-    def lengths(self, codes):
-        return np.full(32, 8)
-
-    def packet(self, state, obs):
-        mask = np.zeros(32, np.int8)
-        mask[:2] = 1
-        return state, Packet(mask, np.zeros(32, np.int64), 16)
-
-    def act(self, state, obs, info, reception=None):
-        forward = reception is not None and reception.received[0] == 1
-        return state, np.array([1.0 if forward else -1.0, 0.0, 0.0], np.float32), {}
-
-
 class Recording(UAVWorldEnv):
     """Records the slot of every uplink and every action flown."""
 
@@ -232,19 +216,6 @@ def test_the_placebo_nudge_has_the_norm_of_the_token_removals_action_change():
     np.testing.assert_allclose(env.flown[0], [0.82, 0.24, 0.0], atol=1e-6)
     assert np.linalg.norm(env.flown[0] - [1.0, 0.0, 0.0]) == pytest.approx(0.3, abs=1e-6)
     np.testing.assert_array_equal(env.flown[1], [1.0, 0.0, 0.0])  # only slot t is nudged
-
-
-def _wmcdt_agent():
-    from wmcdt_cli.methods import METHODS, MethodContext
-    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
-    from wmcdt_cli.world import WorldParams
-
-    context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": "civ"},
-                            budget=96, seed=0, gamma=0.99, runs_root=None)
-    agent = METHODS["wmcdt"](WorldParams(), context)
-    torch.manual_seed(0)
-    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
-    return agent
 
 
 def test_per_lane_noise_is_the_agents_own_sampling_and_shared_by_equal_seeds():
