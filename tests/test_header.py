@@ -117,3 +117,17 @@ def test_the_header_is_lost_with_the_packet(per, arrives):
     r = send_packet(Env(), Packet(np.zeros(32, np.int8), np.zeros(32, np.int64), 16, None,
                                   header), {"link": {}}, 32)
     assert (r.header is not None) == arrives
+
+
+def test_append_header_puts_an_arrived_header_at_position_n_and_masks_a_lost_one():
+    import torch
+
+    from wmcdt_cli.semantics import append_header
+
+    tokens, mask = torch.randn(2, 32, 64), torch.ones(2, 32)
+    features = header_features(np.stack([proprio(60, 0.5, 10), proprio(20, -1.0, 30)]),
+                               HEADERS["gps"])
+    out, out_mask = append_header(tokens, mask, features, np.array([True, False]))
+    assert out.shape == (2, 33, 64) and torch.equal(out[:, :32], tokens)
+    torch.testing.assert_close(out[0, 32], header_embedding(features[:1], 64)[0])
+    assert not out[1, 32].any() and out_mask[:, 32].tolist() == [1.0, 0.0]

@@ -31,9 +31,9 @@ from ..selection import Selector, packet_bits, selector_from_dict
 from ..semantics import (
     HeaderParams,
     SemanticEncoder,
+    append_header,
     collect_exploration_data,
     confidence,
-    header_embedding,
     header_features,
     header_params,
     nearest_codes,
@@ -172,19 +172,9 @@ class BcAgent:
             mask = torch.from_numpy(received)[None].float()
             if self.header.bits:
                 header = np.zeros((1, 4), np.float32) if not arrived else reception.header[None]
-                tokens, mask = with_header(tokens, mask, header, np.array([arrived]))
+                tokens, mask = append_header(tokens, mask, header, np.array([arrived]))
             action = self.net(tokens, mask)[0].numpy()
         return state, action.astype(np.float32), {}
-
-
-def with_header(tokens: torch.Tensor, mask: torch.Tensor, header: np.ndarray,
-                arrived: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """Append the header position N: (B, N, D) tokens and (B, N) mask, (B, 4) header features
-    and (B,) arrived flags → (B, N + 1, D), (B, N + 1); a lost header is a zero, masked row."""
-    flag = torch.from_numpy(np.asarray(arrived, np.float32))[:, None]
-    row = header_embedding(torch.from_numpy(np.asarray(header, np.float32)), tokens.shape[-1])
-    return (torch.cat([tokens, (row * flag)[:, None]], dim=1),
-            torch.cat([mask.float(), flag], dim=1))
 
 
 def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
@@ -276,7 +266,7 @@ def fit_bc(net: BcNet, encoder: SemanticEncoder, codes, masks, labels, params: B
         with torch.no_grad():
             tokens = encoder.server_tokens(torch.from_numpy(codes[rows]), received.bool())
             if headers is not None:
-                tokens, received = with_header(tokens, received, headers[0][rows],
+                tokens, received = append_header(tokens, received, headers[0][rows],
                                                headers[1][rows])
         loss = torch.mean((net(tokens, received) - torch.from_numpy(labels[rows])) ** 2)
         optimizer.zero_grad(set_to_none=True)

@@ -16,8 +16,8 @@ from ..control import dinkelbach_price
 from ..selection import packet_bits, sample_selection, selector_from_dict
 from ..semantics import (
     SemanticEncoder,
+    append_header,
     encoder_params_from_dict,
-    header_embedding,
     header_features,
     header_params,
 )
@@ -232,7 +232,5 @@ class LearnedTokenAgent:
         if not self.header.bits:
             return tokens, mask.float()
         arrived = reception is not None and reception.header is not None
-        row = header_embedding(torch.from_numpy(reception.header)[None], tokens.shape[-1]) \
-            if arrived else tokens.new_zeros(1, tokens.shape[-1])
-        return (torch.cat([tokens, row[:, None]], dim=1),
-                torch.cat([mask.float(), torch.full((1, 1), float(arrived))], dim=1))
+        features = reception.header[None] if arrived else np.zeros((1, 4), np.float32)
+        return append_header(tokens, mask, features, np.array([arrived]))

@@ -13,6 +13,7 @@ from .encoder import SemanticEncoder
 from .header import (
     HEADERS,
     HeaderParams,
+    append_header,
     header_embedding,
     header_features,
     header_params,
@@ -33,6 +34,7 @@ from .train import evaluate_encoder, load_encoder, make_batch, save_encoder, tra
 __all__ = [
     "HEADERS",
     "HeaderParams",
+    "append_header",
     "header_embedding",
     "header_features",
     "header_params",

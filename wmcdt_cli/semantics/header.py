@@ -111,3 +111,15 @@ def header_rows(proprio: np.ndarray, p: HeaderParams, dim: int):
     """What a learner rebuilds from replayed proprio: the server's header vectors (..., dim),
     ``header_embedding`` of ``header_features`` (so replay and acting agree)."""
     return header_embedding(header_features(proprio, p), dim)
+
+
+def append_header(tokens, mask, features: np.ndarray, arrived: np.ndarray):
+    """The server's set with the header as position N: (B, N, D) tokens and (B, N) mask, (B, 4)
+    header features and (B,) arrival flags → (B, N + 1, D), (B, N + 1). A lost header is a
+    zero, masked row, so what did not arrive is never read."""
+    import torch
+
+    flag = torch.as_tensor(np.asarray(arrived, np.float32))[:, None]
+    row = header_embedding(np.asarray(features, np.float32), tokens.shape[-1]).to(tokens.dtype)
+    return (torch.cat([tokens, (row * flag)[:, None]], dim=1),
+            torch.cat([mask.float(), flag], dim=1))
