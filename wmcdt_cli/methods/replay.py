@@ -2,7 +2,9 @@
 sequences of L = 32, replay 5×10⁴).
 
 Each slot t stores what centralised training may use: the agent's observation o_t (image and
-proprio; tokens are re-encoded at sampling time, so they follow the current encoder), the mask
+proprio; tokens are re-encoded at sampling time, so they follow the current encoder, unless
+the replay keeps ``codes``: the N codebook indices the agent sent, exact while the encoder is
+frozen; −1 where unknown, e.g. rows of a replay saved before the field existed), the mask
 that arrived at the server, the action a_t, r_{t−1} (``reward_in``), whether the slot is
 non-terminal (``cont``) and first of its episode, and G_t once the episode has ended. An
 episode of T actions has T + 1 entries: the last holds the final observation, no action.
@@ -18,7 +20,7 @@ FIELDS = {  # name → (dtype, per-entry shape key)
     "image": (np.uint8, "image"), "proprio": (np.float32, "proprio"),
     "received": (np.int8, "tokens"), "lost": (np.bool_, ()), "action": (np.float32, "action"),
     "reward_in": (np.float32, ()), "cont": (np.float32, ()), "first": (np.bool_, ()),
-    "ret": (np.float32, ()), "ret_known": (np.bool_, ()),
+    "ret": (np.float32, ()), "ret_known": (np.bool_, ()), "codes": (np.int16, "codes"),
 }
 
 
@@ -26,23 +28,28 @@ class EpisodeReplay:
     """Ring buffer of slots in arrival order; windows never straddle the write position."""
 
     def __init__(self, capacity: int, image_shape: tuple[int, ...], proprio_dim: int,
-                 n_tokens: int, action_dim: int, gamma: float):
+                 n_tokens: int, action_dim: int, gamma: float, n_codes: int = 0):
         if capacity < 2:
             raise ValueError("replay capacity must be at least 2 slots")
         shapes = {"image": tuple(image_shape), "proprio": (proprio_dim,), "tokens": (n_tokens,),
-                  "action": (action_dim,), (): ()}
-        self.data = {k: np.zeros((capacity, *shapes[s]), d) for k, (d, s) in FIELDS.items()}
+                  "action": (action_dim,), "codes": (n_codes,), (): ()}
+        fields = {k: v for k, v in FIELDS.items() if k != "codes" or n_codes}
+        self.data = {k: np.zeros((capacity, *shapes[s]), d) for k, (d, s) in fields.items()}
+        if n_codes:
+            self.data["codes"].fill(-1)
         self.capacity, self.gamma = capacity, gamma
         self.size = self.head = 0  # head: next physical row to write
         self.open: list[int] = []  # physical rows of the episode being recorded
 
     def add(self, image, proprio, received, action, reward_in: float, cont: bool,
-            first: bool, lost: bool = False) -> None:
+            first: bool, lost: bool = False, codes=None) -> None:
         row = self.head
         values = {"image": image, "proprio": proprio, "received": received, "lost": lost,
                   "action": action,
                   "reward_in": reward_in, "cont": float(cont), "first": first, "ret": 0.0,
                   "ret_known": False}
+        if "codes" in self.data:
+            values["codes"] = -1 if codes is None else codes
         for key, value in values.items():
             self.data[key][row] = value
         self.open.append(row)
@@ -75,6 +82,9 @@ class EpisodeReplay:
                 "size": self.size, "head": self.head, "open": list(self.open)}
 
     def load_state_dict(self, state: dict) -> None:
+        if "codes" in self.data:  # a replay saved without codes: every row unknown
+            self.data["codes"].fill(-1)
         for key, value in state["data"].items():
-            self.data[key][: len(value)] = value
+            if key in self.data:  # codes saved under a frozen encoder are of no use to a moving one
+                self.data[key][: len(value)] = value
         self.size, self.head, self.open = state["size"], state["head"], list(state["open"])

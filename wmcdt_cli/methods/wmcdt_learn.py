@@ -80,9 +80,12 @@ class WmcdtLearner:
         # With a header, the replay's received mask has one more column: the header arrived.
         self.n_image = enc.num_tokens
         self.positions = agent.model.twin.num_tokens
+        # A frozen encoder sends the codes the learner would re-encode: keep them in the replay
+        self.cached = not (self.p.encoder_every and agent.model.encoder.trainable)
         self.replay = EpisodeReplay(self.p.replay_capacity,
                                     (enc.image_height_px, enc.image_width_px, 3),
-                                    enc.proprio_dim, self.positions, enc.action_dim, gamma)
+                                    enc.proprio_dim, self.positions, enc.action_dim, gamma,
+                                    n_codes=self.n_image if self.cached else 0)
         self.rng = np.random.default_rng([seed, 0x1EA])
         self.generator = torch.Generator().manual_seed(seed + 1)
         self.updates, self.previous_reward, self.gate_steps = 0, None, 0
@@ -120,13 +123,27 @@ class WmcdtLearner:
                                                not received[-1])
         first = self.previous_reward is None
         self.replay.add(slot.obs["image"], slot.obs["proprio"], received, slot.action,
-                        0.0 if first else self.previous_reward, True, first, lost)
+                        0.0 if first else self.previous_reward, True, first, lost,
+                        self._codes(slot.obs, slot.packet))
         self.previous_reward = slot.reward
         if slot.terminated or slot.truncated:
             self.replay.add(slot.next_obs["image"], slot.next_obs["proprio"], np.zeros(n),
-                            np.zeros_like(slot.action), slot.reward, not slot.terminated, False)
+                            np.zeros_like(slot.action), slot.reward, not slot.terminated, False,
+                            codes=self._codes(slot.next_obs, None))
             self.replay.end_episode()
             self.previous_reward = None
+
+    def _codes(self, obs: dict, packet) -> np.ndarray | None:
+        """The N codes of o_t for the replay's cache (None when it keeps none): the packet's,
+        which the agent encoded this slot, else o_t encoded here (the episode's last entry)."""
+        if not self.cached:
+            return None
+        if packet is not None and np.shape(packet.codes) == (self.n_image,):
+            return packet.codes
+        with torch.inference_mode():
+            codes, _ = self.agent.model.encoder.agent_tokens(
+                torch.as_tensor(obs["image"])[None], torch.as_tensor(obs["proprio"])[None])
+        return codes[0].numpy()
 
     def _received(self, reception) -> np.ndarray:
         """The (positions,) 0/1 mask of what arrived: the N tokens, then the header if any."""
@@ -163,13 +180,8 @@ class WmcdtLearner:
     def batch(self) -> dict[str, Tensor]:
         raw = self.replay.sample(self.rng, self.p.batch_size, self.length)
         encoder, put = self.model.encoder, self.compute.tensor
-        b, length = raw["first"].shape
         with torch.no_grad(), torch.autocast(self.compute.device.type, enabled=False):
-            # fp32 even under bf16 autocast: the codes must be the ones the agent would send
-            image = put(raw["image"]).flatten(0, 1)
-            proprio = put(raw["proprio"]).flatten(0, 1)
-            codes = nearest_codes(encoder.encode(image, proprio), encoder.codebook)
-            full = encoder.tokens(encoder.codebook[codes]).unflatten(0, (b, length)).float()
+            full = encoder.tokens(encoder.codebook[self._batch_codes(raw)]).float()
             if self.positions > self.n_image:  # the header's position, as the server embeds it
                 rows = header_rows(raw["proprio"], self.agent.header,
                                    full.shape[-1]).to(full.device)
@@ -181,6 +193,18 @@ class WmcdtLearner:
         return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
                 "prev_action": prev, "reward_in": put(raw["reward_in"]),
                 "cont": put(raw["cont"]), "first": put(raw["first"]), "raw": raw}
+
+    def _batch_codes(self, raw: dict) -> Tensor:
+        """(B, L, N) codes of the sampled frames: the replay's cache where every row has one,
+        else the frames re-encoded (fp32 even under bf16 autocast: the codes must be the ones
+        the agent would send)."""
+        if self.cached and (raw["codes"] >= 0).all():
+            return self.compute.tensor(raw["codes"].astype(np.int64))
+        encoder, put = self.model.encoder, self.compute.tensor
+        b, length = raw["first"].shape
+        image, proprio = put(raw["image"]).flatten(0, 1), put(raw["proprio"]).flatten(0, 1)
+        return nearest_codes(encoder.encode(image, proprio), encoder.codebook).unflatten(
+            0, (b, length))
 
     # ---- one update ---------------------------------------------------------------------------
     def update(self) -> dict[str, float]:
