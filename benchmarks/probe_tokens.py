@@ -2,7 +2,7 @@
 
     python benchmarks/probe_tokens.py [--episodes-train 600] [--episodes-test 200] [--seed 0]
         [--encoder film=encoder.proprio_film=true] [--encoder image=encoder.proprio_film=false]
-        [--out docs/img/probe_tokens.json]
+        [--run wmcdt=runs/EXP/wmcdt-civ/budget=96/seed=0] [--out docs/img/probe_tokens.json]
 
 Frames come from the fixed exploration policy of stage 1 (AR(1)-smoothed random actions) on the
 default world; train and test frames come from disjoint episodes. A frame is positive when the
@@ -20,6 +20,8 @@ Token statistics on the test frames: distinct codes per frame, codebook perplexi
 fraction of codes that change when only the goal bearing in the proprio vector is changed
 (same image, same pose). Each ``--encoder NAME=OVERRIDES`` (comma-separated Hydra overrides)
 builds or reuses the stage-1 artifact of that configuration under ``runs_root`` (default runs/).
+Each ``--run NAME=RUN_DIR`` probes the encoder a training run ended with (stage 2 fine-tunes
+it): the stage-1 artifact of the run's ``config.yaml``, with the weights of its ``model.pt``.
 """
 
 from __future__ import annotations
@@ -187,16 +189,31 @@ def compose_cfg(overrides: list[str]):
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def probe_encoder(name: str, overrides: list[str], train: dict, test: dict, args) -> dict:
-    cfg = compose_cfg(overrides)
+def run_encoder(run_dir: Path, runs_root: Path):
+    """The encoder of a trained run: its stage-1 artifact with the run's final weights."""
+    cfg = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"), resolve=True)
+    encoder = pretrained_encoder(cfg["world"], cfg["encoder"], cfg["pretrain"], cfg["seed"],
+                                 cfg["gamma"], runs_root, print).model
+    state = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=False)["model"]
+    encoder.load_state_dict({k.removeprefix("encoder."): v for k, v in state.items()
+                             if k.startswith("encoder.")})
+    return encoder.eval()
+
+
+def probe_encoder(name: str, overrides: list[str], train: dict, test: dict, args,
+                  run_dir: Path | None = None) -> dict:
     start = time.perf_counter()
-    artifact = pretrained_encoder(cfg["world"], cfg["encoder"], cfg["pretrain"], cfg["seed"],
-                                  cfg["gamma"], Path(args.runs_root), print)
-    encoder = artifact.model.eval()
+    if run_dir is None:
+        cfg = compose_cfg(overrides)
+        encoder = pretrained_encoder(cfg["world"], cfg["encoder"], cfg["pretrain"], cfg["seed"],
+                                     cfg["gamma"], Path(args.runs_root), print).model.eval()
+    else:
+        encoder = run_encoder(run_dir, Path(args.runs_root))
     header = header_params(args.header)
     train_views, _ = views(encoder, train, header, args.tokens, args.seed)
     test_views, codes = views(encoder, test, header, args.tokens, args.seed)
-    result = {"overrides": overrides, "stage1_s": time.perf_counter() - start,
+    result = {"overrides": overrides if run_dir is None else f"--run {run_dir}",
+              "stage1_s": time.perf_counter() - start,
               **token_statistics(encoder, test, codes)}
     for view, x in train_views.items():
         result[f"AUC {view}"] = probe_auc("mlp", x, test_views[view], train["label"],
@@ -215,11 +232,13 @@ def main() -> None:
     parser.add_argument("--runs-root", default="runs")
     parser.add_argument("--encoder", action="append", default=None,
                         help="NAME=comma,separated,overrides (repeatable)")
+    parser.add_argument("--run", action="append", default=[],
+                        help="NAME=RUN_DIR: the encoder a training run ended with")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    encoders = args.encoder or ["film=encoder.proprio_film=true",
-                                "image=encoder.proprio_film=false"]
+    encoders = args.encoder if args.encoder is not None else [] if args.run else [
+        "film=encoder.proprio_film=true", "image=encoder.proprio_film=false"]
     world = compose_cfg([])["world"]
     train = collect(world, args.episodes_train, 1 + 2 * args.seed)
     test = collect(world, args.episodes_test, 2 + 2 * args.seed)
@@ -239,6 +258,9 @@ def main() -> None:
         name, _, overrides = spec.partition("=")
         results[name] = probe_encoder(name, [o for o in overrides.split(",") if o], train, test,
                                       args)
+    for spec in args.run:
+        name, _, run_dir = spec.partition("=")
+        results[name] = probe_encoder(name, [], train, test, args, Path(run_dir))
     print(json.dumps(results, indent=1))
     if args.out:
         Path(args.out).write_text(json.dumps(results, indent=1) + "\n")

@@ -13,3 +13,6 @@ decoder_weight: 1.0
 reward_weight: 1.0
 continue_weight: 1.0
 submask_fraction: 0.5      # training slots whose received mask is a random subset of all N
+reward_head: mse          # mse | twohot: a softmax over symlog-spaced bins, cross-entropy (twin.twohot)
+reward_bins: 41
+reward_symlog_limit: 3.0  # bins over ±symexp(3) ≈ ±19 reward units

@@ -94,6 +94,8 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
 
         L = Σ_t  w_y ‖ŷ_t − y_t‖² + w_r (r̂_{t−1} − r_{t−1})² + w_c BCE(ĉ_t, c_t)
                  + β_dyn KL_dyn + β_rep KL_rep
+
+    With ``reward_head=twohot`` the reward term is the two-hot cross-entropy (``twin.twohot``).
     """
     p = twin.params
     states, priors, posts, before = observe(twin, batch["tokens"], batch["received"],
@@ -102,7 +104,7 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     decoded = twin.decode(feats).float()  # the loss terms in fp32 under bf16 autocast
     decoder = (decoded - batch["full"]).pow(2).sum(-1).mean()
     valid = 1.0 - batch["first"].float()  # no r_{t−1} at an episode's first slot
-    reward = ((twin.reward(feats).float() - batch["reward_in"]).pow(2) * valid).sum() / \
+    reward = (twin.reward_loss(feats, batch["reward_in"]) * valid).sum() / \
         valid.sum().clamp(min=1.0)
     cont = F.binary_cross_entropy_with_logits(twin.continue_logit(feats).float(), batch["cont"])
     loss = p.decoder_weight * decoder + p.reward_weight * reward + p.continue_weight * cont

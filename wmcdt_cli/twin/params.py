@@ -26,6 +26,8 @@ class TwinParams:
     clipped below at ``free_nats`` (summed over the latent dimensions). ``submask_fraction`` of
     the training slots replace the received mask by a uniformly random subset of the full token
     set (uniform size 0..N), so that counterfactual posteriors q(u | h, B) are in-distribution.
+    ``reward_head``: ``mse`` (a scalar, squared error) or ``twohot`` (``reward_bins`` bins evenly
+    spaced in symlog space over ±``reward_symlog_limit``, cross-entropy; ``twin.twohot``).
     """
 
     variant: str = "rssm"
@@ -40,6 +42,9 @@ class TwinParams:
     reward_weight: float = 1.0
     continue_weight: float = 1.0
     submask_fraction: float = 0.5
+    reward_head: str = "mse"
+    reward_bins: int = 41
+    reward_symlog_limit: float = 3.0  # symexp(3) ≈ 19: the ±10 events and the shaping inside
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -48,6 +53,10 @@ class TwinParams:
             raise ValueError("twin needs deter_dim, stoch_dim, hidden_dim >= 1 and min_std > 0")
         if not 0 <= self.submask_fraction <= 1:
             raise ValueError("twin.submask_fraction must lie in [0, 1]")
+        if self.reward_head not in ("mse", "twohot"):
+            raise ValueError(f"twin.reward_head must be mse or twohot, got {self.reward_head!r}")
+        if self.reward_bins < 3 or self.reward_symlog_limit <= 0:
+            raise ValueError("twin needs reward_bins >= 3 and reward_symlog_limit > 0")
 
     @property
     def latent(self) -> str:

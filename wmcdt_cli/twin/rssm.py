@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .params import TwinParams
+from .twohot import symlog_bins, two_hot_loss, two_hot_mean
 
 # SiLU, not ELU: ELU's expm1 cost 3.6x SiLU per element on CPU, 18 % of an update
 # (docs/performance.md); both are smooth, so the dynamics gradients keep their shape.
@@ -88,7 +89,12 @@ class RSSM(nn.Module):
         self.post_head = _mlp(post_in, p.hidden_dim, width) if stoch else None
         feat = p.feature_dim
         self.decoder = _mlp(feat, p.hidden_dim, num_tokens * token_dim)
-        self.reward_head = _mlp(feat, p.hidden_dim, 1)
+        twohot = p.reward_head == "twohot"
+        self.reward_head = _mlp(feat, p.hidden_dim, p.reward_bins if twohot else 1)
+        if twohot:  # uniform at the start: E[r] = 0 (the bins are symmetric), DreamerV3's init
+            self.register_buffer("reward_bins", symlog_bins(p.reward_bins, p.reward_symlog_limit))
+            nn.init.zeros_(self.reward_head[-1].weight)
+            nn.init.zeros_(self.reward_head[-1].bias)
         self.continue_head = _mlp(feat, p.hidden_dim, 1)
 
     # ---- one slot -----------------------------------------------------------------------------
@@ -150,7 +156,18 @@ class RSSM(nn.Module):
         return self.decoder(features).unflatten(-1, (self.num_tokens, self.token_dim))
 
     def reward(self, features: Tensor) -> Tensor:
-        return self.reward_head(features).squeeze(-1)
+        """r̂: the head's scalar, or the two-hot head's expectation."""
+        out = self.reward_head(features)
+        if self.params.reward_head == "twohot":
+            return two_hot_mean(out.float(), self.reward_bins)
+        return out.squeeze(-1)
+
+    def reward_loss(self, features: Tensor, target: Tensor) -> Tensor:
+        """Per-slot loss of the reward head: (r̂ − r)², or the two-hot cross-entropy."""
+        out = self.reward_head(features).float()
+        if self.params.reward_head == "twohot":
+            return two_hot_loss(out, target, self.reward_bins)
+        return (out.squeeze(-1) - target).pow(2)
 
     def continue_logit(self, features: Tensor) -> Tensor:
         return self.continue_head(features).squeeze(-1)
