@@ -1,0 +1,94 @@
+"""Where one WM-CDT update's time goes: wall ms per update of each section of the learner.
+
+    python benchmarks/bench_update_sections.py [--updates 16] [--alpha 1e-3]
+        [--set encoder_every=0 --set civ_draws=2 ...]
+
+The untrained model of ``bench_wmcdt.make_agent`` (default world, civ gate) fills a replay with
+2,000 exploring slots, then runs ``--updates`` updates with the gate and the encoder on their
+schedules (env steps past the gate's start) and α fixed (ℓ of imagined slots is computed only
+while α ≠ 0). Sections are nested: ``bits_of`` is inside ``_control``, ``_targets`` (reverse
+pruning) inside ``_gate``, every optimiser step inside ``_step``. One torch thread; pin the
+process to a core (``taskset -c 0``) for a steadier figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_wmcdt  # noqa: E402
+
+from wmcdt_cli.channel import make_channel  # noqa: E402
+from wmcdt_cli.loop import EpisodeSpec, run_episode  # noqa: E402
+from wmcdt_cli.methods.wmcdt_learn import WmcdtLearner  # noqa: E402
+from wmcdt_cli.runlog import MemorySink, RunLog  # noqa: E402
+from wmcdt_cli.world import UAVWorldEnv, WorldParams  # noqa: E402
+
+SECTIONS = ("batch", "_control", "bits_of", "_task_critic", "_gate", "_on_policy_history",
+            "_targets", "_encoder", "_step")
+
+
+def timed(learner: WmcdtLearner, totals: dict[str, float]) -> None:
+    """Wrap each section of ``learner`` so that its wall time adds to ``totals``."""
+    for name in SECTIONS:
+        inner = getattr(learner, name)
+
+        def wrapper(*args, _inner=inner, _name=name, **kwargs):
+            start = time.perf_counter()
+            try:
+                return _inner(*args, **kwargs)
+            finally:
+                totals[_name] += time.perf_counter() - start
+
+        setattr(learner, name, wrapper)
+
+
+def filled_learner(settings: dict, alpha: float) -> WmcdtLearner:
+    agent = bench_wmcdt.make_agent()
+    agent.params = dataclasses.replace(agent.params, **settings)
+    learner = WmcdtLearner(agent, 0.99, 0)
+    world = WorldParams()
+    env = UAVWorldEnv(world, channel=make_channel({"name": "uav_fading"}, world))
+    agent.explore, episode = True, 0
+    agent.model.env_steps.fill_(10**6)  # past the gate's start
+    while learner.replay.size < 2000:
+        spec = EpisodeSpec(episode, episode, episode, "train", "wmcdt", "civ", 96, 0, 0.99, 32)
+        run_episode(env, agent, RunLog([MemorySink()]), spec, 0, learner.record)
+        episode += 1
+    learner.model.alpha.fill_(alpha)
+    return learner
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=16)
+    parser.add_argument("--alpha", type=float, default=1e-3)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a WmcdtParams field (value parsed as JSON)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
+    learner = filled_learner(settings, args.alpha)
+    learner.update()  # the first update allocates; not timed
+    totals: dict[str, float] = collections.defaultdict(float)
+    timed(learner, totals)
+    start = time.perf_counter()
+    for _ in range(args.updates):
+        learner.update()
+    total = time.perf_counter() - start
+    print(f"settings {settings or 'default'}: {1e3 * total / args.updates:.1f} ms per update")
+    print("| section | ms per update | share |\n|---|---:|---:|")
+    for name, seconds in sorted(totals.items(), key=lambda item: -item[1]):
+        print(f"| `{name}` | {1e3 * seconds / args.updates:.1f} | {100 * seconds / total:.0f} % |")
+
+
+if __name__ == "__main__":
+    main()
