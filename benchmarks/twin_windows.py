@@ -21,6 +21,7 @@ from wmcdt_cli.runlog import read_topics
 
 COLUMNS = {"reward MSE, events": "twin/reward_event_mse",
            "reward MSE, other": "twin/reward_plain_mse",
+           "r̂ at collision": "twin/reward_at_collision", "r̂ at success": "twin/reward_at_success",
            "collision AUC k=1": "twin/collision_auc_1", "k=4": "twin/collision_auc_4",
            "code acc. k=0": "twin/code_accuracy_0", "code acc. k=1": "twin/code_accuracy_1",
            "persistence k=1": "twin/code_persistence_1", "gate keeps": "selector/kept_tokens"}

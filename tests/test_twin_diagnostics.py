@@ -52,6 +52,12 @@ def test_figures_on_a_batch_with_a_crash():
     states, *_ = observe(twin, full, batch["received"], batch["prev_action"], first)
     out = event_diagnostics(twin, batch, states, codebook, positions)
     assert out["twin/reward_event_mse"] > out["twin/reward_plain_mse"]
+    # the mean r̂ at the one collision slot; no success in the batch, so none is logged
+    feats = torch.stack([s.features() for s in states], 1)
+    with torch.no_grad():
+        expected = float(twin.reward(feats)[0, 10])
+    assert out["twin/reward_at_collision"] == pytest.approx(expected)
+    assert "twin/reward_at_success" not in out
     for k in (1, 4, 16):
         assert 0.0 <= out[f"twin/code_accuracy_{k}"] <= 1.0
     assert 0.0 <= out["twin/collision_auc_1"] <= 1.0 and 0.0 <= out["twin/collision_auc_4"] <= 1

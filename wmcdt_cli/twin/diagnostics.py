@@ -5,7 +5,9 @@ whose mean reward error looks small can still never predict a collision. Every f
 split by event type or measured open loop, k slots ahead of what was filtered:
 
 - ``twin/reward_event_mse`` and ``twin/reward_plain_mse``: (r̂ − r)² of the posterior's reward
-  head at event slots (|r| ≥ 5: a collision or a success) and at every other slot.
+  head at event slots (|r| ≥ 5: a collision or a success) and at every other slot;
+  ``twin/reward_at_collision`` and ``twin/reward_at_success``: the mean r̂ at each kind of
+  event slot (r ≤ −5 and r ≥ 5), which says which of the two the head misses.
 - ``twin/collision_auc_k``: filter up to slot t − k, imagine k prior steps with the replayed
   actions, and rank slots by −r̂_t; the rank AUC of "slot t is a collision" (r ≤ −5) against
   every other slot of the same episode. 0.5 is chance; a twin that foresees crashes k slots
@@ -69,11 +71,16 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
     reward = batch["reward_in"]
     valid = ~batch["first"].bool()
     feats = torch.stack([s.features() for s in states], 1)
-    error = (twin.reward(feats) - reward).pow(2)
+    predicted = twin.reward(feats)
+    error = (predicted - reward).pow(2)
     event = valid & (reward.abs() >= EVENT_REWARD)
     out = {"twin/reward_event_mse": float(error[event].mean()) if bool(event.any())
            else float("nan"),
            "twin/reward_plain_mse": float(error[valid & ~event].mean())}
+    for name, kind in (("collision", reward <= -EVENT_REWARD), ("success", reward >= EVENT_REWARD)):
+        kind = kind & valid
+        out[f"twin/reward_at_{name}"] = float(predicted[kind].mean()) if bool(kind.any()) \
+            else float("nan")
     n = positions.shape[0]
     truth = _codes(batch["full"][..., :n, :], codebook, positions)
     posterior = (_codes(twin.decode(feats)[..., :n, :], codebook, positions) == truth)
