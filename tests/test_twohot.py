@@ -103,3 +103,55 @@ def test_bad_reward_head_settings_are_refused():
         TwinParams(reward_head="l1")
     with pytest.raises(ValueError, match="reward_bins"):
         TwinParams(reward_bins=2)
+
+
+# ---- the terminal-event head (twin.events) ------------------------------------------------------
+
+def test_event_classes_and_the_balanced_loss_weigh_each_present_class_alike():
+    from wmcdt_cli.twin.events import balanced_cross_entropy, event_classes
+
+    reward = torch.tensor([0.1, -10.0, 0.0, 10.5, -0.5, 0.2])
+    assert event_classes(reward).tolist() == [0, 1, 0, 2, 0, 0]
+    logits = torch.randn(6, 3)
+    valid = torch.tensor([True, True, True, True, True, False])
+    per = torch.nn.functional.cross_entropy(logits, event_classes(reward), reduction="none")
+    expected = (per[[0, 2, 4]].mean() + per[1] + per[3]) / 3  # slot 5 is not valid
+    assert balanced_cross_entropy(logits, event_classes(reward), valid).item() == \
+        pytest.approx(expected.item())
+
+
+def test_the_mixture_undoes_the_balanced_prior_and_uses_the_event_means():
+    from wmcdt_cli.twin.events import EventHead
+
+    head = EventHead(torch.nn.Identity())
+    head.frequency.copy_(torch.tensor([0.9, 0.05, 0.05]))
+    logits = torch.zeros(1, 3)  # balanced softmax uniform: p(e | s) is the prior itself
+    assert torch.allclose(head.probabilities(logits), head.frequency[None])
+    plain = torch.tensor([1.0])
+    expected = 0.9 * 1.0 + 0.05 * -10.0 + 0.05 * 10.0
+    assert head.mixture(logits, plain).item() == pytest.approx(expected)
+    head.track(torch.tensor([-12.0, 0.0, 0.0, 0.0]), torch.ones(4, dtype=torch.bool))
+    assert head.mean_reward[1].item() == pytest.approx(0.99 * -10.0 + 0.01 * -12.0)
+    assert head.mean_reward[2].item() == 10.0  # no success seen: unchanged
+    assert head.frequency.tolist() == pytest.approx([0.99 * 0.9 + 0.01 * 0.75,
+                                                     0.99 * 0.05 + 0.01 * 0.25, 0.99 * 0.05])
+
+
+def test_twin_loss_with_the_event_head_fits_the_reward_head_on_event_free_slots():
+    torch.manual_seed(0)
+    params = TwinParams(deter_dim=16, stoch_dim=4, hidden_dim=16, event_head=True)
+    twin = RSSM(params, num_tokens=4, token_dim=8, action_dim=3)
+    full = torch.randn(2, 5, 4, 8)
+    first = torch.zeros(2, 5, dtype=torch.bool)
+    first[:, 0] = True
+    reward = torch.tensor([[0.0, 0.1, 0.2, 0.0, -10.0]] * 2)
+    batch = {"tokens": full, "received": torch.ones(2, 5, 4), "full": full,
+             "prev_action": torch.zeros(2, 5, 3), "reward_in": reward,
+             "cont": torch.ones(2, 5), "first": first}
+    loss, metrics, (states, _) = twin_loss(twin, batch)
+    feats = torch.stack([s.features() for s in states], 1)
+    fitted = (twin.reward_head(feats).squeeze(-1) - reward).pow(2)[:, 1:4].mean()
+    assert metrics["twin/reward"] == pytest.approx(fitted.item(), rel=1e-5)  # −10 left out
+    assert "twin/events" in metrics
+    loss.backward()
+    assert twin.event_head.net[-1].weight.grad.abs().sum() > 0

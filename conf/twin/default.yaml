@@ -16,3 +16,5 @@ submask_fraction: 0.5      # training slots whose received mask is a random subs
 reward_head: mse          # mse | twohot: a softmax over symlog-spaced bins, cross-entropy (twin.twohot)
 reward_bins: 41
 reward_symlog_limit: 3.0  # bins over ±symexp(3) ≈ ±19 reward units
+event_head: false         # a none / collision / success head with a balanced loss; r̂ its calibrated mixture (twin.events)
+event_weight: 1.0

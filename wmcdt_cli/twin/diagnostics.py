@@ -26,9 +26,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .events import EVENT_REWARD  # |r| at or above this is a ±10 terminal event
 from .rssm import RSSM, TwinState
-
-EVENT_REWARD = 5.0  # |r| at or above this is a ±10 terminal event (the per-slot terms are < 2)
 
 
 def rank_auc(scores: np.ndarray, labels: np.ndarray) -> float:

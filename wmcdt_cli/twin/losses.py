@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.distributions import Independent, Normal, kl_divergence
 
+from .events import balanced_cross_entropy, event_classes
 from .rssm import RSSM, Gaussian, TwinState
 
 
@@ -95,7 +96,9 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
         L = Σ_t  w_y ‖ŷ_t − y_t‖² + w_r (r̂_{t−1} − r_{t−1})² + w_c BCE(ĉ_t, c_t)
                  + β_dyn KL_dyn + β_rep KL_rep
 
-    With ``reward_head=twohot`` the reward term is the two-hot cross-entropy (``twin.twohot``).
+    With ``reward_head=twohot`` the reward term is the two-hot cross-entropy (``twin.twohot``);
+    with ``event_head`` it covers the event-free slots, and w_e × the event head's balanced
+    cross-entropy is added (``twin.events``).
     """
     p = twin.params
     states, priors, posts, before = observe(twin, batch["tokens"], batch["received"],
@@ -104,12 +107,16 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     decoded = twin.decode(feats).float()  # the loss terms in fp32 under bf16 autocast
     decoder = (decoded - batch["full"]).pow(2).sum(-1).mean()
     valid = 1.0 - batch["first"].float()  # no r_{t−1} at an episode's first slot
-    reward = (twin.reward_loss(feats, batch["reward_in"]) * valid).sum() / \
-        valid.sum().clamp(min=1.0)
+    plain, events = _event_term(twin, feats, batch["reward_in"], valid)
+    reward = (twin.reward_loss(feats, batch["reward_in"]) * plain).sum() / \
+        plain.sum().clamp(min=1.0)
     cont = F.binary_cross_entropy_with_logits(twin.continue_logit(feats).float(), batch["cont"])
     loss = p.decoder_weight * decoder + p.reward_weight * reward + p.continue_weight * cont
     metrics = {"twin/decoder": decoder.item(), "twin/reward": reward.item(),
                "twin/continue": cont.item()}
+    if events is not None:
+        loss = loss + p.event_weight * events
+        metrics["twin/events"] = events.item()
     if twin.stoch:
         stochastic = p.latent == "stochastic"
         free = p.free_nats if stochastic else 0.0
@@ -119,6 +126,19 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
         metrics["twin/kl"] = dyn.item()
     metrics["twin/loss"] = loss.item()
     return loss, metrics, (states, before)
+
+
+def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor):
+    """(slots the reward head fits, the event head's balanced loss or None). With the event
+    head the reward head fits the event-free slots only (``twin.events``), and the head's
+    running class frequencies and event rewards take one step on this batch."""
+    if twin.event_head is None:
+        return valid, None
+    classes = event_classes(reward)
+    mask = valid.bool()
+    twin.event_head.track(reward, mask)
+    loss = balanced_cross_entropy(twin.event_head(feats), classes, mask)
+    return valid * (classes == 0).to(valid.dtype), loss
 
 
 @torch.no_grad()

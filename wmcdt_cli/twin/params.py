@@ -28,6 +28,8 @@ class TwinParams:
     set (uniform size 0..N), so that counterfactual posteriors q(u | h, B) are in-distribution.
     ``reward_head``: ``mse`` (a scalar, squared error) or ``twohot`` (``reward_bins`` bins evenly
     spaced in symlog space over ±``reward_symlog_limit``, cross-entropy; ``twin.twohot``).
+    ``event_head``: a none / collision / success classifier with a class-balanced loss
+    (weight ``event_weight``), whose calibrated mixture is r̂ (``twin.events``).
     """
 
     variant: str = "rssm"
@@ -45,6 +47,8 @@ class TwinParams:
     reward_head: str = "mse"
     reward_bins: int = 41
     reward_symlog_limit: float = 3.0  # symexp(3) ≈ 19: the ±10 events and the shaping inside
+    event_head: bool = False
+    event_weight: float = 1.0
 
     def __post_init__(self):
         if self.variant not in VARIANTS:

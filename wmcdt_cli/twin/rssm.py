@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .events import CLASSES, EventHead
 from .params import TwinParams
 from .twohot import symlog_bins, two_hot_loss, two_hot_mean
 
@@ -96,6 +97,8 @@ class RSSM(nn.Module):
             nn.init.zeros_(self.reward_head[-1].weight)
             nn.init.zeros_(self.reward_head[-1].bias)
         self.continue_head = _mlp(feat, p.hidden_dim, 1)
+        self.event_head = EventHead(_mlp(feat, p.hidden_dim, len(CLASSES))) if p.event_head \
+            else None
 
     # ---- one slot -----------------------------------------------------------------------------
     def initial(self, batch: int) -> TwinState:
@@ -156,11 +159,14 @@ class RSSM(nn.Module):
         return self.decoder(features).unflatten(-1, (self.num_tokens, self.token_dim))
 
     def reward(self, features: Tensor) -> Tensor:
-        """r̂: the head's scalar, or the two-hot head's expectation."""
+        """r̂: the head's scalar, or the two-hot head's expectation; with the event head, its
+        mixture of that (the event-free reward) and the events' mean rewards."""
         out = self.reward_head(features)
         if self.params.reward_head == "twohot":
-            return two_hot_mean(out.float(), self.reward_bins)
-        return out.squeeze(-1)
+            out = two_hot_mean(out.float(), self.reward_bins)
+        else:
+            out = out.squeeze(-1)
+        return out if self.event_head is None else self.event_head.mixture(features, out)
 
     def reward_loss(self, features: Tensor, target: Tensor) -> Tensor:
         """Per-slot loss of the reward head: (r̂ − r)², or the two-hot cross-entropy."""

@@ -1,0 +1,154 @@
+"""Rung 2 without the policy in the loop: train fresh twins on one run's replay, score them on
+held-out episodes of it.
+
+    python benchmarks/probe_twin.py --run runs/EXP/wmcdt-civ/budget=96/seed=0 [--updates 1500]
+        [--twin mse=] [--twin twohot=reward_head=twohot] [--seed 0] [--out FILE.json]
+
+A twin's diagnostics during training (``twin/collision_auc_k`` and the rest) are measured on
+the replay of its own agent, so two runs whose agents fly differently cannot be compared by
+them: an agent that hovers fills its replay with few, easy crashes. Here every twin variant
+(``--twin NAME=key=value,...``, ``TwinParams`` fields) trains from scratch on the same frames
+of the run's checkpointed replay, encoded once by the run's final encoder (frozen), with the
+learner's ELBO, batch shape (16 × 32) and optimiser, and is scored on windows of held-out
+episodes (the replay's last fifth, in arrival order):
+
+- ``reward at collision`` / ``reward at success``: the mean r̂ of the posterior at the event
+  slots (the true means are printed beside them), and the event and plain-slot squared errors;
+- ``collision AUC k=0`` and ``k=4``: rank AUC of −r̂ for "this slot is a collision" against
+  every other held-out slot, from the posterior (k = 0) and 4 prior steps after it (k = 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from omegaconf import OmegaConf
+
+from wmcdt_cli.evaluate import build_components
+from wmcdt_cli.semantics import header_rows, nearest_codes
+from wmcdt_cli.twin import (
+    RSSM,
+    TwinParams,
+    TwinState,
+    observe,
+    rank_auc,
+    training_masks,
+    twin_loss,
+)
+
+LENGTH, BATCH, EVENT = 32, 16, 5.0
+
+
+def load(run: Path) -> tuple[dict, torch.Tensor, int]:
+    """The replay's arrays, all N (+ header) server tokens of every row, and the header size."""
+    cfg = OmegaConf.create(yaml.safe_load((run / "config.yaml").read_text()))
+    _, agent, _ = build_components(cfg, run)
+    agent.prepare(log=lambda _: None)
+    checkpoint = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    data = checkpoint["learner"]["replay"]["data"]
+    encoder = agent.model.encoder.eval()
+    with torch.no_grad():
+        chunks = [slice(i, i + 2048) for i in range(0, len(data["image"]), 2048)]
+        codes = torch.cat([nearest_codes(encoder.encode(torch.as_tensor(data["image"][c]),
+                                                        torch.as_tensor(data["proprio"][c])),
+                                         encoder.codebook) for c in chunks])
+        tokens = encoder.tokens(encoder.codebook[codes])
+    if agent.model.twin.num_tokens > encoder.params.num_tokens:
+        header = header_rows(data["proprio"], agent.header, tokens.shape[-1])
+        tokens = torch.cat([tokens, header.unsqueeze(1).to(tokens.dtype)], dim=1)
+    return data, tokens, agent.model.twin.num_tokens
+
+
+def window(data: dict, tokens: torch.Tensor, rows: np.ndarray, masks: np.ndarray) -> dict:
+    first = data["first"][rows].copy()
+    first[:, 0] = True
+    action = torch.as_tensor(data["action"][rows])
+    received = torch.as_tensor(masks.astype(np.float32))
+    full = tokens[torch.as_tensor(rows)]
+    return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
+            "prev_action": torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], 1),
+            "reward_in": torch.as_tensor(data["reward_in"][rows]),
+            "cont": torch.as_tensor(data["cont"][rows]), "first": torch.as_tensor(first)}
+
+
+def train_twin(params: TwinParams, data, tokens, positions: int, end: int, updates: int,
+               seed: int) -> RSSM:
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    twin = RSSM(params, positions, tokens.shape[-1], data["action"].shape[1])
+    optimizer = torch.optim.Adam(twin.parameters(), lr=3e-4)
+    for _ in range(updates):
+        rows = rng.integers(0, end - LENGTH, BATCH)[:, None] + np.arange(LENGTH)
+        masks = training_masks(data["received"][rows], rng, params.submask_fraction)
+        loss, _, _ = twin_loss(twin, window(data, tokens, rows, masks))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(twin.parameters(), 100.0)
+        optimizer.step()
+    return twin.eval()
+
+
+@torch.no_grad()
+def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
+    """Every held-out slot t ≥ start + L − 1 as the last slot of its own window of L."""
+    last = np.arange(start + LENGTH - 1, end)
+    last = last[~data["first"][last]]
+    r_hat, ahead = [], []
+    for chunk in np.array_split(last, max(1, len(last) // 256)):
+        rows = chunk[:, None] + np.arange(-LENGTH + 1, 1)
+        batch = window(data, tokens, rows, data["received"][rows])
+        states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
+                             batch["first"], with_prior=False)
+        r_hat.append(twin.reward(states[-1].features()))
+        state = TwinState(states[-5].h, states[-5].u)  # filtered to t − 4, 4 prior steps on
+        for j in range(4, 0, -1):
+            state = twin.imagine_step(state, batch["prev_action"][:, -j])
+        ahead.append(twin.reward(state.features()))
+    r_hat, ahead = torch.cat(r_hat).numpy(), torch.cat(ahead).numpy()
+    r = data["reward_in"][last]
+    crash, success = r <= -EVENT, r >= EVENT
+    inside = np.array([not data["first"][t - 3:t + 1].any() for t in last])  # k=4 in one episode
+    return {"slots": int(len(last)), "collisions": int(crash.sum()),
+            "successes": int(success.sum()),
+            "true reward at collision": float(r[crash].mean()) if crash.any() else None,
+            "reward at collision": float(r_hat[crash].mean()) if crash.any() else None,
+            "true reward at success": float(r[success].mean()) if success.any() else None,
+            "reward at success": float(r_hat[success].mean()) if success.any() else None,
+            "event MSE": float(((r_hat - r) ** 2)[crash | success].mean()),
+            "plain MSE": float(((r_hat - r) ** 2)[~(crash | success)].mean()),
+            "collision AUC k=0": rank_auc(-r_hat, crash),
+            "collision AUC k=4": rank_auc(-ahead[inside], crash[inside])}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", required=True, type=Path)
+    parser.add_argument("--twin", action="append", default=None, metavar="NAME=k=v,...")
+    parser.add_argument("--updates", type=int, default=1500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    data, tokens, positions = load(args.run)
+    size = len(data["reward_in"])
+    split = int(size * 0.8)
+    results = {"run": str(args.run), "updates": args.updates, "train slots": split,
+               "held-out slots": size - split}
+    for spec in args.twin or ["mse=", "twohot=reward_head=twohot"]:
+        name, _, overrides = spec.partition("=")
+        fields = dict(item.split("=", 1) for item in overrides.split(",") if item)
+        params = TwinParams(**{k: yaml.safe_load(v) for k, v in fields.items()})
+        twin = train_twin(params, data, tokens, positions, split, args.updates, args.seed)
+        results[name] = score(twin, data, tokens, split, size)
+        print(name, json.dumps(results[name]), flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
