@@ -3,6 +3,8 @@ agent's model, and (where a GPU is visible) WM-CDT updates on CUDA."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -53,6 +55,7 @@ def _learner(compute: Compute):
     from wmcdt_cli.methods.wmcdt_learn import WmcdtLearner
 
     agent = bench_methods.make_agent("wmcdt")
+    agent.params = dataclasses.replace(agent.params, encoder_every=4)  # the encoder step too
     learner = WmcdtLearner(agent, 0.99, 0, compute)
     rng = np.random.default_rng(0)
     enc = agent.model.encoder.params

@@ -6,6 +6,8 @@ defaults:
 experiment_name: ablation_encoder
 budget: 96
 run_dir: ${runs_root}/${experiment_name}/${method.label}/encoder=${encoder.variant}/H=${method.horizon}/budget=${budget}/seed=${seed}
+method:
+  encoder_every: 4           # stage-2 fine-tuning, as the paper: the variants differ in what L_enc trains
 train:
   final_eval: true
 hydra:

@@ -23,3 +23,4 @@ method:
   critic_lr: 0.0003
   horizon: 10
   gate_start_fraction: 0.1   # 100k of 1e6; scales with the run (scale=...)
+  encoder_every: 4           # the paper fine-tunes the encoder in stage 2 (the project default freezes it)

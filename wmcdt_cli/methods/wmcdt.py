@@ -39,7 +39,7 @@ class WmcdtParams:
     critic_lr: float = 3e-4
     gate_lr: float = 3e-4
     encoder_lr: float = 3e-5
-    encoder_every: int = 4  # updates between stage-2 L_enc steps (0: frozen after stage 1)
+    encoder_every: int = 0  # updates between stage-2 L_enc steps (0: frozen after stage 1)
     encoder_batch: int = 64
     # env steps before the gate trains (the twin learns first): gate_start_steps where set,
     # else gate_start_fraction of the run's train.env_steps (a fixed 20k never trained at 20k)
