@@ -15,7 +15,12 @@ episodes (the replay's last fifth, in arrival order):
 - ``reward at collision`` / ``reward at success``: the mean r̂ of the posterior at the event
   slots (the true means are printed beside them), and the event and plain-slot squared errors;
 - ``collision AUC k=0`` and ``k=4``: rank AUC of −r̂ for "this slot is a collision" against
-  every other held-out slot, from the posterior (k = 0) and 4 prior steps after it (k = 4).
+  every other held-out slot, from the twin's filtered state at the slot (k = 0) and from 4
+  prior steps after the state filtered 4 slots earlier (k = 4).
+
+An event is the ``reward_in`` of an episode's final replay entry, whose observation is never
+sent (the episode has ended), so its received mask is empty: k = 0 is already foresight, one
+slot ahead of the last tokens received.
 """
 
 from __future__ import annotations

@@ -2,9 +2,11 @@
 # A first training run that shows learning: the easy world, a small stage 1 and 10,000 env
 # steps (`wmcdt train experiment=smoke`, then `wmcdt eval experiment=smoke method=wmcdt`).
 # The settings of WM-CDT's easy-world learning test (tests/test_learning.py, docs/results.md),
-# except that the gate starts at its default fraction of the run (2k env steps): 13.8 CPU-minutes,
-# stage 1 included (docs/performance.md, "A first run that learns"). `experiment=plumbing` is the
-# 1-minute version for tests of the toolchain.
+# except that the gate starts at its default fraction of the run (2k env steps), on two torch
+# threads: 8.6 minutes on an idle 2-core machine, stage 1 included, 100 % success at 10k env steps
+# (docs/performance.md, "A first run that learns"). On a machine that is busy with other work,
+# add train.threads=1: there a second thread makes every operator wait (docs/performance.md,
+# "Torch threads"). `experiment=plumbing` is the 1-minute version for tests of the toolchain.
 defaults:
   - override /world: easy
 experiment_name: smoke
@@ -14,6 +16,7 @@ pretrain:
   transitions: 10000
   steps: 600
 train:
+  threads: 2                 # the run has the machine to itself: use both cores
   env_steps: 10000
   eval_every: 2500
   eval_episodes: 5
