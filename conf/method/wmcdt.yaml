@@ -18,7 +18,7 @@ method:
   gate_lr: 0.0003
   encoder_lr: 0.00003        # stage-2 L_enc fine-tuning
   encoder_every: 0           # updates between L_enc steps; 0: the stage-1 encoder stays frozen, its sent codes
-                             #   are replayed (docs/results.md §0: the codes drift 57 % in 50 steps;
+                             #   are replayed (docs/results.md §0: the codes drift 69 % in 50 steps;
                              #   experiment=paper and the encoder ablation fine-tune with 4, as the paper does)
   encoder_batch: 64
   gate_start_steps: null     # env steps before the gate trains (CIV needs a twin that reads tokens);
