@@ -8,13 +8,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..control.compute import CPU, Compute, adam, learner_model, sync
 from ..control.returns import lambda_return
 from ..selection import (
     Pruned,
+    balanced_bce,
     explore_outside,
     fit_budget_many,
     gate_priority,
@@ -54,18 +54,6 @@ def as_numpy(x: Tensor) -> np.ndarray:
 
 def _nanmean(x: np.ndarray) -> float:
     return float(np.nanmean(x)) if np.isfinite(x).any() else 0.0
-
-
-def balanced_bce(logits: Tensor, targets: Tensor) -> Tensor:
-    """BCE toward b* with the kept tokens weighted by (#dropped / #kept) of the batch.
-
-    B*_t is small and changes from slot to slot, so a plain BCE gate learns p < ½ for every
-    token and TopM ∩ {p > ½} sends nothing at all; balanced, a token kept more often than the
-    average token crosses ½. Slots whose B* is empty or full still count, with weight 1.
-    """
-    kept = targets.sum()
-    weight = ((targets.numel() - kept) / kept.clamp(min=1.0)).clamp(min=1.0)
-    return F.binary_cross_entropy_with_logits(logits, targets, pos_weight=weight)
 
 
 class WmcdtLearner:

@@ -5,6 +5,7 @@ from .civ import (
     LEARNED,
     Gate,
     Pruned,
+    balanced_bce,
     civ_draws,
     explore_outside,
     gate_priority,
@@ -15,6 +16,6 @@ from .policy_gate import bernoulli_entropy, bernoulli_log_prob, sample_selection
 from .selectors import Selector, selector_from_dict
 
 __all__ = ["LEARNED", "Gate", "Pruned", "Selector", "bernoulli_entropy", "bernoulli_log_prob",
-           "civ_draws", "explore_outside", "fit_budget",
+           "balanced_bce", "civ_draws", "explore_outside", "fit_budget",
            "fit_budget_many", "gate_priority", "max_tokens", "packet_bits", "reverse_prune",
            "sample_selection", "sample_selections", "selector_from_dict", "twin_returns"]

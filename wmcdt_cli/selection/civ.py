@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 # SiLU, not ELU: ELU's expm1 cost 3.6x SiLU per element on CPU, 18 % of an update
@@ -55,6 +56,18 @@ class Gate(nn.Module):
         context = tokens.mean(dim=-2, keepdim=True) @ first.weight[:, d:].T + first.bias
         hidden = tokens @ first.weight[:, :d].T + context
         return self.net[1:](hidden).squeeze(-1)
+
+
+def balanced_bce(logits: Tensor, targets: Tensor) -> Tensor:
+    """BCE toward b* with the kept tokens weighted by (#dropped / #kept) of the batch.
+
+    B*_t is small and changes from slot to slot, so a plain BCE gate learns p < ½ for every
+    token and TopM ∩ {p > ½} sends nothing at all; balanced, a token kept more often than the
+    average token crosses ½. Slots whose B* is empty or full still count, with weight 1.
+    """
+    kept = targets.sum()
+    weight = ((targets.numel() - kept) / kept.clamp(min=1.0)).clamp(min=1.0)
+    return F.binary_cross_entropy_with_logits(logits, targets, pos_weight=weight)
 
 
 def gate_priority(probabilities: np.ndarray) -> np.ndarray:
