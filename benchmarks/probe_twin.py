@@ -45,8 +45,9 @@ from wmcdt_cli.twin import (
     training_masks,
     twin_loss,
 )
+from wmcdt_cli.twin.events import event_classes
 
-LENGTH, BATCH, EVENT = 32, 16, 5.0
+LENGTH, BATCH = 32, 16
 
 
 def load(run: Path) -> tuple[dict, torch.Tensor, int]:
@@ -116,7 +117,8 @@ def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
         ahead.append(twin.reward(state.features()))
     r_hat, ahead = torch.cat(r_hat).numpy(), torch.cat(ahead).numpy()
     r = data["reward_in"][last]
-    crash, success = r <= -EVENT, r >= EVENT
+    classes = event_classes(torch.as_tensor(r)).numpy()
+    crash, success = classes == 1, classes == 2
     inside = np.array([not data["first"][t - 3:t + 1].any() for t in last])  # k=4 in one episode
     return {"slots": int(len(last)), "collisions": int(crash.sum()),
             "successes": int(success.sum()),

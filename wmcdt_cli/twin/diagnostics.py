@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .events import EVENT_REWARD  # |r| at or above this is a ±10 terminal event
+from .events import event_classes
 from .rssm import RSSM, TwinState
 
 
@@ -72,12 +72,13 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
     feats = torch.stack([s.features() for s in states], 1)
     predicted = twin.reward(feats)
     error = (predicted - reward).pow(2)
-    event = valid & (reward.abs() >= EVENT_REWARD)
+    classes = event_classes(reward)
+    event = valid & (classes > 0)
     out = {"twin/reward_event_mse": float(error[event].mean()) if bool(event.any())
            else float("nan"),
            "twin/reward_plain_mse": float(error[valid & ~event].mean())}
-    for name, kind in (("collision", reward <= -EVENT_REWARD), ("success", reward >= EVENT_REWARD)):
-        kind = kind & valid
+    for name, code in (("collision", 1), ("success", 2)):
+        kind = valid & (classes == code)
         out[f"twin/reward_at_{name}"] = float(predicted[kind].mean()) if bool(kind.any()) \
             else float("nan")
     n = positions.shape[0]
@@ -89,7 +90,7 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
             continue
         ahead = _imagine_ahead(twin, states, batch["prev_action"], k)
         keep = _inside(batch["first"], k) & valid[:, k:]
-        crash = (reward[:, k:] <= -EVENT_REWARD) & keep
+        crash = (classes[:, k:] == 1) & keep
         scores = -twin.reward(ahead)[keep].float().cpu().numpy()
         out[f"twin/collision_auc_{k}"] = rank_auc(scores, crash[keep].cpu().numpy())
         decoded = _codes(twin.decode(ahead)[..., :n, :], codebook, positions)
