@@ -41,38 +41,12 @@ from probe_tokens import compose_cfg, selector_masks
 from torch import nn
 
 from wmcdt_cli.methods.goal_seeker import GoalSeekerAgent
-from wmcdt_cli.methods.oracle import OracleAgent, OracleState
+from wmcdt_cli.methods.oracle import OracleAgent, ReplanningOracle
 from wmcdt_cli.pretrain import pretrained_encoder
 from wmcdt_cli.semantics import header_features, header_params, nearest_codes
 from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
-from wmcdt_cli.world.layout import Layout
 
 TRAIN_SEED_BASE = 7_000_000  # disjoint from stage 1's and the evaluation's env seeds
-REPLAN_OFF_PATH_M = 1.0
-REPLAN_EVERY = 4
-
-
-class Labeller:
-    """The oracle, replanned from the current pose when the UAV is off its path (or every
-    few slots, since the plan's climb timing assumed a start from its own pose)."""
-
-    def __init__(self, world):
-        self.oracle = OracleAgent(world)
-
-    def reset(self, info: dict) -> None:
-        self.layout = Layout.from_dict(info["layout"])
-        self.state, self.age = self.oracle.reset(info, 0), 0
-
-    def __call__(self, info: dict) -> np.ndarray:
-        pose = info["pose"]
-        path = self.state.plan.path_m
-        off = float(np.min(np.hypot(path[:, 0] - pose["x"], path[:, 1] - pose["y"])))
-        if off > REPLAN_OFF_PATH_M or self.age >= REPLAN_EVERY:
-            plan = self.oracle.plan(self.layout, (pose["x"], pose["y"]), pose["z"])
-            self.state, self.age = OracleState(plan, 0), 0
-        self.age += 1
-        self.state, action, _ = self.oracle.act(self.state, None, info)
-        return action
 
 
 class Policy(nn.Module):
@@ -141,7 +115,7 @@ def act(policy: Policy, view: View, obs: dict, previous: np.ndarray) -> np.ndarr
         return policy(seen, torch.from_numpy(side))[0].numpy()
 
 
-def fly(env, seed: int, view: View, policy: Policy | None, labeller: Labeller | None,
+def fly(env, seed: int, view: View, policy: Policy | None, labeller: ReplanningOracle | None,
         beta: float, noise: float, rng: np.random.Generator) -> tuple[dict, dict]:
     """One episode; with a labeller, the oracle's label of every visited slot."""
     obs, info = env.reset(seed=seed)
@@ -149,7 +123,7 @@ def fly(env, seed: int, view: View, policy: Policy | None, labeller: Labeller | 
         labeller.reset(info)
     previous, rows, done, ret, t = np.zeros(3, np.float32), [], False, 0.0, 0
     while not done:
-        label = labeller(info) if labeller is not None else None
+        label = labeller.label(info) if labeller is not None else None
         if policy is None or (label is not None and rng.random() < beta):
             action = np.clip(label + noise * rng.standard_normal(3), -1, 1)
         else:
@@ -216,7 +190,7 @@ def fly_agent(env, seed: int, agent) -> dict:
 def dagger(name: str, world, encoder, header, args, eval_seeds: list[int]) -> dict:
     torch.manual_seed(args.seed)
     env, rng = UAVWorldEnv(world), np.random.default_rng([args.seed, 0xDA])
-    view, labeller = View(name, encoder, header, args.seed), Labeller(world)
+    view, labeller = View(name, encoder, header, args.seed), ReplanningOracle(world)
     policy = Policy(name, encoder.params.token_dim)
     data, curve, episode = {}, [], TRAIN_SEED_BASE + 100_000 * args.seed
     for it in range(args.iterations + 1):

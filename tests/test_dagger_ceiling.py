@@ -1,5 +1,6 @@
-"""benchmarks/dagger_ceiling.py: its oracle labeller recovers from where a learner flew, and
-each view shows the server what it claims to (the token count, the header, nothing else)."""
+"""DAgger's teacher (``methods.oracle.ReplanningOracle``) recovers from where a learner flew,
+and each view of benchmarks/dagger_ceiling.py shows the server what it claims to (the token
+count, the header, nothing else)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from wmcdt_cli.methods.oracle import ReplanningOracle
 from wmcdt_cli.semantics import SemanticEncoder, encoder_params_from_dict, header_params
 from wmcdt_cli.world import UAVWorldEnv, WorldParams
 
@@ -21,7 +23,7 @@ def test_the_replanning_labeller_reaches_the_goal_after_being_pushed_off_its_pat
     """Fly 8 random slots first (the learner's mistakes), then only the labels: the oracle,
     replanned from that pose, still arrives."""
     world = WorldParams()
-    env, labeller = UAVWorldEnv(world), dagger_ceiling.Labeller(world)
+    env, labeller = UAVWorldEnv(world), ReplanningOracle(world)
     rng = np.random.default_rng(0)
     arrived = 0
     for seed in range(10):
@@ -29,7 +31,7 @@ def test_the_replanning_labeller_reaches_the_goal_after_being_pushed_off_its_pat
         labeller.reset(info)
         done, t = False, 0
         while not done:
-            label = labeller(info)
+            label = labeller.label(info)
             action = rng.uniform(-1, 1, 3) if t < 8 else label
             _, _, terminated, truncated, info = env.step(action.astype(np.float32))
             done, t = terminated or truncated, t + 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -129,3 +131,32 @@ def test_bc_with_a_header_sends_and_reads_it(shared_root):
 def test_budget_below_one_token_is_refused(shared_root):
     result = run(shared_root, "eval", "--budget", "4", "method=bc", *TINY)
     assert result.exit_code == 2 and "fits no token" in result.stderr
+
+
+@pytest.mark.slow
+def test_a_dagger_round_flies_the_clone_and_labels_every_slot_it_visits(shared_root, monkeypatch):
+    """``method.dagger_rounds``: the clone's own flights, each slot with the command sent the
+    slot before (0 at a start) and a label from the replanning oracle."""
+    from wmcdt_cli.evaluate import build_components
+    from wmcdt_cli.launch import compose_checked
+    from wmcdt_cli.methods.bc import dagger_round
+
+    monkeypatch.setenv("WMCDT_RUNS_ROOT", str(shared_root))
+    (cfg,) = compose_checked("eval", ["method=bc", "budget=96", *TINY, "method.dagger_episodes=3"])
+    _, agent, _ = build_components(cfg)
+    agent.prepare()
+    rows = dagger_round(agent, 1, 0)
+    n = len(rows["label"])
+    assert n > 3 and all(len(v) == n for v in rows.values())
+    assert np.all(np.abs(rows["label"]) <= 1) and np.all(rows["received"].sum(1) <= 12)
+    starts = np.flatnonzero(np.all(rows["previous"] == 0, axis=1))
+    assert len(starts) >= 3 and starts[0] == 0  # one zero command per flight start at least
+    dropped = rows["received"].sum(1) == 0
+    assert 0 < dropped.mean() < 0.5  # the uplink drops ~packet_loss = 10 % of the packets
+    trained = run(shared_root, "eval", "--budget", "96", "--episodes", "2", "method=bc", *TINY,
+                  "method.dagger_rounds=1", "method.dagger_episodes=3",
+                  "method.dagger_steps=50", "experiment_name=dagger")
+    assert trained.exit_code == 0, trained.output
+    rounds = {json.loads(p.read_text())["bc"]["dagger_rounds"]
+              for p in (shared_root / "artifacts/bc").glob("*/identity.json")}
+    assert rounds == {0, 1}  # its own artifact beside the plain clone's

@@ -101,6 +101,7 @@ RANGES: dict[str, Range] = {
     # methods
     "method.*lr": POSITIVE, "method.sequence_length": at_least(2),
     "method.demo_transitions": at_least(2), "method.gate_samples": at_least(2),
+    "method.dagger_rounds": COUNT0, "method.dagger_episodes": COUNT, "method.dagger_steps": COUNT0,
     "method.prefill_steps": COUNT0,
     "method.gate_start_steps": Range(0, integer=True, nullable=True),  # null: the fraction
     "method.gate_start_fraction": PROBABILITY, "method.civ_explore": PROBABILITY,

@@ -8,7 +8,10 @@ the server), a permutation-invariant set network maps them to [v_f, v_z, ω].
 The network is fitted by supervised regression (behaviour cloning) on the oracle planner's
 actions, at states visited by the oracle with added action noise (so that states off the
 oracle's path are in the data), with the selector's own masks at the run's budget and
-whole-packet drops at ``packet_loss`` (so an empty reception is in the data). With
+whole-packet drops at ``packet_loss`` (so an empty reception is in the data). The set network
+also reads the command it sent the slot before. With ``method.dagger_rounds=R`` it is then
+refitted R times on the states it flies itself (DAgger), labelled by the oracle replanned from
+there (``oracle.ReplanningOracle``); the flights cross a fixed-PER uplink at ``packet_loss``. With
 ``tokens.header=gps`` the packet's header is one more position N of the set (its
 ``semantics.header_embedding``), lost with the packet, and the tokens fill what it leaves of the
 budget. It is stored as an artifact keyed by everything it depends on, like the encoder.
@@ -19,17 +22,18 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
 from ..artifacts import artifact_dir, artifact_lock, write_identity
+from ..channel import make_channel
+from ..loop import send_packet
 from ..progress import CountingEnv, counting_updates, work_bar
-from ..selection import Selector, packet_bits, selector_from_dict
+from ..selection import packet_bits, selector_from_dict
 from ..semantics import (
-    HeaderParams,
     SemanticEncoder,
     append_header,
     collect_exploration_data,
@@ -41,7 +45,7 @@ from ..semantics import (
 )
 from ..world import UAVWorldEnv
 from .base import MethodContext, Packet, fixed_token_lengths
-from .oracle import OracleAgent
+from .oracle import OracleAgent, ReplanningOracle
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,11 @@ class BcParams:
     action_noise: float = 0.3  # std of the noise added to the oracle's actions in the demos
     packet_loss: float = 0.1  # training-time whole-packet drops
     confidence_temperature: float = 1.0
+    # DAgger (Ross et al. 2011): rounds that fly the clone, each slot handed to the oracle with
+    # probability 0.5^round, label every visited state with the replanning oracle and refit
+    dagger_rounds: int = 0
+    dagger_episodes: int = 60  # flights per round
+    dagger_steps: int = 1_500  # refit updates after each round
 
     def __post_init__(self):
         if self.demo_transitions < 2 or self.train_steps < 0 or self.batch_size < 1:
@@ -63,27 +72,34 @@ class BcParams:
                              "batch_size >= 1")
         if not 0 <= self.packet_loss < 1 or self.action_noise < 0 or self.lr <= 0:
             raise ValueError("method bc needs 0 <= packet_loss < 1, action_noise >= 0, lr > 0")
+        if min(self.dagger_rounds, self.dagger_steps) < 0 or self.dagger_episodes < 1:
+            raise ValueError("method bc needs dagger_rounds >= 0, dagger_episodes >= 1, "
+                             "dagger_steps >= 0")
 
 
 class BcNet(nn.Module):
-    """Set network over received tokens: per-token MLP, masked mean and max pooling, MLP."""
+    """Set network over received tokens: per-token MLP, masked mean and max pooling, MLP. The
+    head also reads the command of the slot before, which the server sent: the header carries
+    no speed, and the oracle's action depends on it."""
 
     def __init__(self, token_dim: int, hidden: int):
         super().__init__()
         self.token = nn.Sequential(nn.Linear(token_dim, hidden), nn.ELU(),
                                    nn.Linear(hidden, hidden), nn.ELU())
-        self.head = nn.Sequential(nn.Linear(2 * hidden + 1, hidden), nn.ELU(),
+        self.head = nn.Sequential(nn.Linear(2 * hidden + 4, hidden), nn.ELU(),
                                   nn.Linear(hidden, 3), nn.Tanh())
 
-    def forward(self, tokens: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
-        """(B, N, D) server tokens, (B, N) 0/1 → (B, 3) actions in [-1, 1]; any subset, ∅ too."""
+    def forward(self, tokens: torch.Tensor, received: torch.Tensor,
+                previous: torch.Tensor) -> torch.Tensor:
+        """(B, N, D) server tokens, (B, N) 0/1, (B, 3) previous commands → (B, 3) actions in
+        [-1, 1]; any subset of tokens, ∅ too."""
         weight = received.to(tokens.dtype).unsqueeze(-1)
         h = self.token(tokens) * weight
         count = weight.sum(dim=1)
         mean = h.sum(dim=1) / count.clamp(min=1.0)
         peak = torch.where(weight > 0, h, torch.full_like(h, -1e4)).amax(dim=1)
         peak = torch.where(count > 0, peak, torch.zeros_like(peak))
-        return self.head(torch.cat([mean, peak, count / received.shape[1]], dim=-1))
+        return self.head(torch.cat([mean, peak, count / received.shape[1], previous], dim=-1))
 
 
 class OracleDemoPolicy:
@@ -137,23 +153,21 @@ class BcAgent:
         identity = {"encoder": artifact.directory.name, "world": c.world}
         if self.header.bits:  # without one, the key of the artifacts built before headers
             identity["header"] = c.header
-        self.net, _ = bc_artifact(artifact, self.world, identity, self.selector, self.budget,
-                                  self.params, c.seed, c.gamma, c.runs_root, log,
-                                  self.header)
         self.encoder = artifact.model.eval()
         self.code_lengths = artifact.code_lengths if c.coding == "entropy" else None
+        self.net, _ = bc_artifact(self, artifact, identity, c.seed, c.gamma, c.runs_root, log)
 
-    def reset(self, info: dict[str, Any], seed: int) -> np.random.Generator:
-        return np.random.default_rng([seed, 0xB0])
+    def reset(self, info: dict[str, Any], seed: int) -> BcState:
+        return BcState(np.random.default_rng([seed, 0xB0]), np.zeros(3, np.float32))
 
-    def packet(self, state: np.random.Generator, obs: dict):
+    def packet(self, state: BcState, obs: dict):
         image = torch.from_numpy(np.ascontiguousarray(obs["image"]))[None]
         proprio = torch.from_numpy(np.asarray(obs["proprio"], np.float32))[None]
         codes, scores = token_scores(self.encoder, image, proprio, self.selector.needs,
                                      self.params.confidence_temperature)
         codes = codes[0]
         lengths = self.fixed if self.code_lengths is None else self.code_lengths[codes]
-        mask = self.selector.select(lengths, self.budget, state,
+        mask = self.selector.select(lengths, self.budget, state.rng,
                                     None if scores is None else scores[0])
         if not self.header.bits:
             return state, Packet(mask, codes, packet_bits(mask, lengths))
@@ -161,20 +175,42 @@ class BcAgent:
         return state, Packet(mask, codes, packet_bits(mask, lengths) + self.header.bits, None,
                              header)
 
-    def act(self, state, obs: dict, info: dict[str, Any], reception=None):
-        received = np.zeros(self.fixed.shape[0], np.int8) if reception is None \
-            else reception.received
-        codes = np.zeros(self.fixed.shape[0], np.int64) if reception is None else reception.codes
-        arrived = reception is not None and reception.header is not None
+    def act(self, state: BcState, obs: dict, info: dict[str, Any], reception=None):
+        row = reception_row(reception, self.fixed.shape[0], bool(self.header.bits))
         with torch.inference_mode():
-            tokens = self.encoder.server_tokens(torch.from_numpy(codes)[None],
-                                                torch.from_numpy(received)[None].bool())
-            mask = torch.from_numpy(received)[None].float()
-            if self.header.bits:
-                header = np.zeros((1, 4), np.float32) if not arrived else reception.header[None]
-                tokens, mask = append_header(tokens, mask, header, np.array([arrived]))
-            action = self.net(tokens, mask)[0].numpy()
-        return state, action.astype(np.float32), {}
+            tokens, mask = server_view(self.encoder, *(None if x is None else x[None]
+                                                       for x in row))
+            action = self.net(tokens, mask, torch.from_numpy(state.previous)[None])[0].numpy()
+        action = action.astype(np.float32)
+        return state._replace(previous=action), action, {}
+
+
+class BcState(NamedTuple):
+    rng: np.random.Generator  # the selector's draws
+    previous: np.ndarray  # the command sent the slot before (the server knows it)
+
+
+def reception_row(reception, n: int, with_header: bool) -> tuple:
+    """(codes (N,), received (N,), header features (4,) or None, arrived ()) of a reception;
+    ``None`` (nothing sent or nothing received) is an empty one."""
+    received = np.zeros(n, np.int8) if reception is None else reception.received
+    codes = np.zeros(n, np.int64) if reception is None else reception.codes
+    if not with_header:
+        return codes, received, None, np.array(False)
+    arrived = reception is not None and reception.header is not None
+    header = reception.header if arrived else np.zeros(4, np.float32)
+    return codes, received, np.asarray(header, np.float32), np.array(arrived)
+
+
+def server_view(encoder: SemanticEncoder, codes, received, header, arrived):
+    """The server's token set and 0/1 mask for (B, N) codes and masks, with the header as
+    position N where there is one; arrays in, tensors out."""
+    received = torch.as_tensor(np.asarray(received))
+    tokens = encoder.server_tokens(torch.as_tensor(np.asarray(codes)), received.bool())
+    mask = received.float()
+    if header is not None:
+        tokens, mask = append_header(tokens, mask, np.asarray(header), np.asarray(arrived))
+    return tokens, mask
 
 
 def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
@@ -191,44 +227,93 @@ def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
 
 
 # ---------------------------------------------------------------- training and the artifact
-def bc_artifact(encoder_artifact, world, identity: dict, selector: Selector, budget: int,
-                params: BcParams, seed: int, gamma: float, runs_root: Path, log=lambda _: None,
-                header: HeaderParams | None = None):
+DAGGER_SEED_BASE = 7_000_000  # env seeds of DAgger flights: apart from stage 1's and eval's
+
+
+def bc_artifact(agent: BcAgent, encoder_artifact, identity: dict, seed: int, gamma: float,
+                runs_root: Path, log=lambda _: None):
     """(net, directory): the cloned controller for this encoder, selector and token budget
     (the run's budget less the header's bits)."""
-    identity = {"kind": "bc/1", **identity, "selector": asdict(selector), "budget": budget,
-                "bc": asdict(params)}
+    identity = {"kind": "bc/2", **identity, "selector": asdict(agent.selector),
+                "budget": agent.budget, "bc": asdict(agent.params)}
     directory = artifact_dir(runs_root, "bc", identity)
-    net = BcNet(encoder_artifact.model.params.token_dim, params.hidden)
+    net = BcNet(encoder_artifact.model.params.token_dim, agent.params.hidden)
     with artifact_lock(directory):  # parallel jobs of a sweep build it once
         if not (directory / "bc.pt").is_file():
-            _build_bc(net, directory, identity, encoder_artifact, world, selector, budget,
-                      params, seed, gamma, log, header)
+            _build_bc(agent, net, directory, identity, encoder_artifact, seed, gamma, log)
     net.load_state_dict(torch.load(directory / "bc.pt", weights_only=True))
     return net.eval(), directory
 
 
-def _build_bc(net, directory, identity, encoder_artifact, world, selector, budget, params,
-              seed, gamma, log, header: HeaderParams | None) -> None:
+def _build_bc(agent: BcAgent, net: BcNet, directory, identity, encoder_artifact, seed, gamma,
+              log) -> None:
+    params, encoder = agent.params, encoder_artifact.model
     log(f"collecting {params.demo_transitions} oracle demonstrations for behaviour cloning")
-    policy = OracleDemoPolicy(world, params.action_noise)
+    policy = OracleDemoPolicy(agent.world, params.action_noise)
     with work_bar("bc: oracle demonstrations", params.demo_transitions) as advance:
-        data = collect_exploration_data(CountingEnv(UAVWorldEnv(world), advance),
-                                        params.demo_transitions, seed, gamma, policy=policy)
-    rows = np.flatnonzero(data["next_index"] >= 0)
-    codes, masks, arrived = _demo_packets(encoder_artifact, data["image"][rows],
-                                          data["proprio"][rows], selector, budget, params, seed)
-    headers = None
-    if header is not None and header.bits:  # lost exactly when the packet is
-        headers = (header_features(data["proprio"][rows], header), arrived)
+        demos = collect_exploration_data(CountingEnv(UAVWorldEnv(agent.world), advance),
+                                         params.demo_transitions, seed, gamma, policy=policy)
+    data = _demo_rows(agent, encoder_artifact, demos, np.stack(policy.labels), seed)
     log(f"fitting the controller for {params.train_steps} updates")
     with work_bar("bc: controller updates", params.train_steps) as advance, \
             counting_updates(advance):
-        fit_bc(net, encoder_artifact.model, codes, masks, np.stack(policy.labels), params, seed,
-               headers)
+        fit_bc(net, encoder, data, params.train_steps, params, seed)
+    for rnd in range(1, params.dagger_rounds + 1):
+        log(f"DAgger round {rnd}: {params.dagger_episodes} flights of the clone, "
+            f"{params.dagger_steps} updates")
+        agent.net = net.eval()
+        data = {k: np.concatenate([v, new]) for (k, v), new in zip(
+            data.items(), dagger_round(agent, rnd, seed).values(), strict=True)}
+        fit_bc(net.train(), encoder, data, params.dagger_steps, params, seed + rnd)
     write_identity(directory, identity)
     torch.save(net.state_dict(), directory / "bc.pt.tmp")
     os.replace(directory / "bc.pt.tmp", directory / "bc.pt")
+
+
+def _demo_rows(agent: BcAgent, artifact, demos: dict, labels: np.ndarray, seed: int) -> dict:
+    """The training rows of the demo frames: the packets as the agent and the channel would
+    make them (``_demo_packets``), the command of the slot before, and the oracle's label."""
+    rows = np.flatnonzero(demos["next_index"] >= 0)
+    codes, masks, arrived = _demo_packets(artifact, demos["image"][rows],
+                                          demos["proprio"][rows], agent.selector, agent.budget,
+                                          agent.params, seed)
+    previous = np.zeros((len(demos["action"]), 3), np.float32)
+    follows = demos["next_index"][:-1] == np.arange(1, len(previous))
+    previous[1:][follows] = demos["action"][:-1][follows]
+    header = header_features(demos["proprio"][rows], agent.header) if agent.header.bits \
+        else np.zeros((len(rows), 4), np.float32)
+    return {"codes": codes, "received": masks, "header": header, "arrived": arrived,
+            "previous": previous[rows], "label": labels.astype(np.float32)}
+
+
+def dagger_round(agent: BcAgent, rnd: int, seed: int) -> dict[str, np.ndarray]:
+    """Fly the clone ``dagger_episodes`` times, each slot handed to the oracle with probability
+    0.5^rnd, over an uplink that drops ``packet_loss`` of the packets; every visited slot's
+    reception, previous command and the replanning oracle's label (``ReplanningOracle``)."""
+    p, n = agent.params, agent.fixed.shape[0]
+    env = UAVWorldEnv(agent.world, channel=make_channel({"name": "fixed_per",
+                                                         "per": p.packet_loss}))
+    teacher, rng = ReplanningOracle(agent.world), np.random.default_rng([seed, 0xDA, rnd])
+    rows = []
+    for i in range(p.dagger_episodes):
+        obs, info = env.reset(seed=DAGGER_SEED_BASE + 100_000 * seed + 1_000 * rnd + i)
+        teacher.reset(info)
+        state, done = agent.reset(info, int(rng.integers(1 << 31))), False
+        while not done:
+            label = teacher.label(info)
+            state, packet = agent.packet(state, obs)
+            reception = send_packet(env, packet, info, n)
+            row = reception_row(reception, n, bool(agent.header.bits))
+            rows.append((*row[:2], np.zeros(4, np.float32) if row[2] is None else row[2],
+                         row[3], state.previous, label))
+            state, action, _ = agent.act(state, obs, info, reception)
+            if rng.random() < 0.5**rnd:
+                action = label
+                state = state._replace(previous=label)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+    keys = ("codes", "received", "header", "arrived", "previous", "label")
+    return {k: np.stack(column) for k, column in zip(keys, zip(*rows, strict=True), strict=True)}
 
 
 def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
@@ -251,24 +336,25 @@ def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
     return np.concatenate(all_codes), np.stack(masks).astype(np.int8), np.array(arrived)
 
 
-def fit_bc(net: BcNet, encoder: SemanticEncoder, codes, masks, labels, params: BcParams,
-           seed: int, headers: tuple[np.ndarray, np.ndarray] | None = None) -> list[float]:
+def fit_bc(net: BcNet, encoder: SemanticEncoder, data: dict[str, np.ndarray], steps: int,
+           params: BcParams, seed: int) -> list[float]:
     """Adam on the mean squared error to the oracle's actions; returns the loss per update.
-    ``headers``: (features (M, 4), arrived (M,)) of the packets, when they carry one."""
+    ``data``: the rows of ``_demo_rows``; their headers are read only when the header has bits
+    (``arrived`` all False otherwise)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 0xB2])
     optimizer = torch.optim.Adam(net.parameters(), lr=params.lr)
+    with_header = bool(data["arrived"].any())
     net.train()
     losses = []
-    for _ in range(params.train_steps):
-        rows = rng.integers(0, len(codes), params.batch_size)
-        received = torch.from_numpy(masks[rows])
+    for _ in range(steps):
+        rows = rng.integers(0, len(data["label"]), params.batch_size)
         with torch.no_grad():
-            tokens = encoder.server_tokens(torch.from_numpy(codes[rows]), received.bool())
-            if headers is not None:
-                tokens, received = append_header(tokens, received, headers[0][rows],
-                                               headers[1][rows])
-        loss = torch.mean((net(tokens, received) - torch.from_numpy(labels[rows])) ** 2)
+            tokens, mask = server_view(encoder, data["codes"][rows], data["received"][rows],
+                                       data["header"][rows] if with_header else None,
+                                       data["arrived"][rows])
+        action = net(tokens, mask, torch.from_numpy(data["previous"][rows]))
+        loss = torch.mean((action - torch.from_numpy(data["label"][rows])) ** 2)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

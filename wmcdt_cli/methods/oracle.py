@@ -240,3 +240,31 @@ class OracleAgent:
             room = np.maximum(ahead[high] - p.altitude_buffer_m, 0.0)
             cap = min(cap, float(np.min(w.max_vertical_mps * room / climb[high])))
         return float(min(cap, w.max_forward_mps))
+
+
+class ReplanningOracle:
+    """The oracle as a teacher for states it did not fly itself (DAgger labels).
+
+    Its plan from the episode's start assumes its own climb from there; a learner that flew
+    elsewhere, or lower, would be pursued back along a path whose timing no longer holds. So
+    the plan is redone from the current pose when the UAV is off it by more than
+    ``off_path_m``, and at least every ``every_slots`` slots. ``label(info)`` is the action
+    the oracle would take in the slot that ``info`` (the env's step or reset info) begins.
+    """
+
+    def __init__(self, world: WorldParams, off_path_m: float = 1.0, every_slots: int = 4):
+        self.oracle, self.off_path_m, self.every_slots = OracleAgent(world), off_path_m, every_slots
+
+    def reset(self, info: dict[str, Any]) -> None:
+        self.layout = Layout.from_dict(info["layout"])
+        self.state, self.age = self.oracle.reset(info, 0), 0
+
+    def label(self, info: dict[str, Any]) -> np.ndarray:
+        pose, path = info["pose"], self.state.plan.path_m
+        off = float(np.min(np.hypot(path[:, 0] - pose["x"], path[:, 1] - pose["y"])))
+        if off > self.off_path_m or self.age >= self.every_slots:
+            plan = self.oracle.plan(self.layout, (pose["x"], pose["y"]), pose["z"])
+            self.state, self.age = OracleState(plan, 0), 0
+        self.age += 1
+        self.state, action, _ = self.oracle.act(self.state, None, info)
+        return action
