@@ -1,7 +1,8 @@
 """The supervised ceiling of each view: DAgger of the oracle, evaluated on the default episodes.
 
     python benchmarks/dagger_ceiling.py [--views header,raw,codes] [--iterations 6]
-        [--episodes 60] [--eval-episodes 100] [--seed 0] [--out docs/dagger_ceiling.json]
+        [--episodes 60] [--eval-episodes 100] [--seed 0] [--out docs/dagger/seed0.json]
+    python benchmarks/dagger_ceiling.py --table docs/dagger/*.json   # the seeds' table
 
 Rung 3 of the vision ladder asks how well a controller can fly from what reaches the server.
 Reinforcement learning answers that only together with its own difficulties (credit
@@ -210,6 +211,33 @@ def dagger(name: str, world, encoder, header, args, eval_seeds: list[int]) -> di
     return {"eval": summarise(rows), "curve": curve}
 
 
+def table(paths: list[Path]) -> str:
+    """Markdown: success per view and seed, the seed mean with its 95 % t-interval, and the
+    floor and ceiling rows (the same in every file: the same evaluation episodes)."""
+    runs = [json.loads(p.read_text()) for p in paths]
+    per_view: dict[str, dict[int, float]] = {}
+    for run in runs:
+        seed = run.get("seed", int(run["command"].split("--seed ")[1].split()[0]))
+        for name, view in run["views"].items():
+            per_view.setdefault(name, {})[seed] = view["eval"]["success"]
+    seeds = sorted({s for v in per_view.values() for s in v})
+    lines = ["| view | " + " | ".join(f"seed {s}" for s in seeds) + " | mean ± 95 % CI |",
+             "|---|" + "---:|" * (len(seeds) + 1)]
+    t95 = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78}
+    for name, by_seed in per_view.items():
+        values = np.array(list(by_seed.values()))
+        half = t95.get(len(values), 2.0) * values.std(ddof=1) / math.sqrt(len(values)) \
+            if len(values) > 1 else 0.0
+        cells = [f"{100 * by_seed[s]:.0f} %" if s in by_seed else "–" for s in seeds]
+        spread = f" ± {100 * half:.1f} %" if len(values) > 1 else " % (one seed)"
+        lines.append(f"| {name} | " + " | ".join(cells)
+                     + f" | {100 * values.mean():.1f}{spread} |")
+    for row in ("floor", "ceiling"):
+        lines.append(f"| {row} | {100 * runs[0][row]['success']:.0f} % (every seed) |"
+                     + " |" * len(seeds))
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--views", default="header,raw,codes")
@@ -222,7 +250,12 @@ def main() -> None:
                         help="comma-separated overrides of the stage-1 encoder of the code views")
     parser.add_argument("--runs-root", type=Path, default=Path("runs"))
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--table", type=Path, nargs="+", default=None,
+                        help="print the markdown table of these output files and exit")
     args = parser.parse_args()
+    if args.table:
+        print(table(args.table))
+        return
     torch.set_num_threads(1)
     cfg = compose_cfg([*args.encoder.split(","), "tokens.header=gps"])
     world = world_params_from_dict(cfg["world"])
@@ -233,6 +266,7 @@ def main() -> None:
     env = UAVWorldEnv(world)
     out = {"command": "python benchmarks/dagger_ceiling.py " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
+           "seed": args.seed,
            "floor": summarise([fly_agent(env, s, GoalSeekerAgent()) for s in eval_seeds]),
            "ceiling": summarise([fly_agent(env, s, OracleAgent(world)) for s in eval_seeds]),
            "views": {}}
