@@ -17,7 +17,10 @@ knows it; the header carries no speed):
 - ``codes``: all 32 image-only codes of the stage-1 artifact (``encoder.proprio_film=false``,
   or ``--encoder`` overrides) as the server's token vectors, plus the header: the tokeniser's
   ceiling; ``codesK``: K random tokens of the 32 per slot (``selector=random``), the rest zero;
-  ``codesK@SELECTOR``: the K that a non-learned selector picks (``saliency_topk``, ...).
+  ``codesK@SELECTOR``: the K that a non-learned selector picks (``saliency_topk``, ...); a
+  ``#set`` suffix reads the codes with a permutation-invariant set network (per-token MLP,
+  masked mean and max pooling, as ``method=bc`` and the RL learners' set encoders do) instead
+  of the flattened, position-ordered MLP.
 
 Iteration 0 flies the oracle with action noise (as ``method=bc`` does); iteration i ≥ 1 flies
 the learner, handing each slot to the oracle with probability 0.5^i. After each iteration the
@@ -47,6 +50,7 @@ from wmcdt_cli.pretrain import pretrained_encoder
 from wmcdt_cli.semantics import header_features, header_params, nearest_codes
 from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
 
+DEFAULT_ENCODER = "encoder.proprio_film=false"
 TRAIN_SEED_BASE = 7_000_000  # disjoint from stage 1's and the evaluation's env seeds
 
 
@@ -61,6 +65,9 @@ class Policy(nn.Module):
                 nn.Conv2d(3, 32, 4, 2, 1), nn.ReLU(), nn.Conv2d(32, 64, 4, 2, 1), nn.ReLU(),
                 nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(), nn.Flatten(), nn.Linear(64 * 4 * 8, 256),
                 nn.ReLU())
+        elif view.endswith("#set"):  # per-token MLP, masked mean and max pooling, as BcNet
+            self.body = nn.Sequential(nn.Linear(token_dim + 1, 128), nn.ReLU(),
+                                      nn.Linear(128, 128), nn.ReLU())
         elif view.startswith("codes"):  # the token vectors, unsent ones zero, and the mask
             self.body = nn.Sequential(nn.Flatten(), nn.Linear(32 * (token_dim + 1), 256),
                                       nn.ReLU())
@@ -73,7 +80,15 @@ class Policy(nn.Module):
             return self.head(side)
         if self.view == "raw":
             seen = seen.permute(0, 3, 1, 2).float() / 255.0
+        if self.view.endswith("#set"):
+            return self.head(torch.cat([self._pool(seen), side], dim=1))
         return self.head(torch.cat([self.body(seen), side], dim=1))
+
+    def _pool(self, seen: torch.Tensor) -> torch.Tensor:
+        sent = seen[..., -1:]
+        h = self.body(seen) * sent
+        mean = h.sum(1) / sent.sum(1).clamp(min=1.0)
+        return torch.cat([mean, torch.where(sent > 0, h, torch.full_like(h, -1e4)).amax(1)], 1)
 
 
 class View:
@@ -81,7 +96,7 @@ class View:
 
     def __init__(self, name: str, encoder, header, seed: int):
         self.name, self.encoder, self.header = name, encoder, header
-        count, _, self.selector = name.removeprefix("codes").partition("@")
+        count, _, self.selector = name.removeprefix("codes").removesuffix("#set").partition("@")
         self.sent = int(count or 32) if name.startswith("codes") else 0
         self.rng = np.random.default_rng([seed, 0x5E1])
 
@@ -217,9 +232,13 @@ def table(paths: list[Path]) -> str:
     runs = [json.loads(p.read_text()) for p in paths]
     per_view: dict[str, dict[int, float]] = {}
     for run in runs:
-        seed = run.get("seed", int(run["command"].split("--seed ")[1].split()[0]))
+        words = run["command"].split()  # files written before --encoder had the default
+        encoder = words[words.index("--encoder") + 1] if "--encoder" in words else DEFAULT_ENCODER
+        extra = encoder.removeprefix(DEFAULT_ENCODER + ",")
+        tag = "" if encoder == DEFAULT_ENCODER else f" [{extra}]"
+        seed = int(words[words.index("--seed") + 1])
         for name, view in run["views"].items():
-            per_view.setdefault(name, {})[seed] = view["eval"]["success"]
+            per_view.setdefault(name + tag, {})[seed] = view["eval"]["success"]
     seeds = sorted({s for v in per_view.values() for s in v})
     lines = ["| view | " + " | ".join(f"seed {s}" for s in seeds) + " | mean ± 95 % CI |",
              "|---|" + "---:|" * (len(seeds) + 1)]
@@ -246,7 +265,7 @@ def main() -> None:
     parser.add_argument("--fit-steps", type=int, default=1500)
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--encoder", default="encoder.proprio_film=false",
+    parser.add_argument("--encoder", default=DEFAULT_ENCODER,
                         help="comma-separated overrides of the stage-1 encoder of the code views")
     parser.add_argument("--runs-root", type=Path, default=Path("runs"))
     parser.add_argument("--out", type=Path, default=None)
@@ -266,7 +285,6 @@ def main() -> None:
     env = UAVWorldEnv(world)
     out = {"command": "python benchmarks/dagger_ceiling.py " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
-           "seed": args.seed,
            "floor": summarise([fly_agent(env, s, GoalSeekerAgent()) for s in eval_seeds]),
            "ceiling": summarise([fly_agent(env, s, OracleAgent(world)) for s in eval_seeds]),
            "views": {}}
