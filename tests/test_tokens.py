@@ -160,3 +160,18 @@ def test_a_dagger_round_flies_the_clone_and_labels_every_slot_it_visits(shared_r
     rounds = {json.loads(p.read_text())["bc"]["dagger_rounds"]
               for p in (shared_root / "artifacts/bc").glob("*/identity.json")}
     assert rounds == {0, 1}  # its own artifact beside the plain clone's
+
+
+def test_the_server_view_has_a_header_position_only_when_packets_carry_one():
+    """Training and acting share ``server_view``: without a header no N+1-th position appears,
+    whatever the simulated arrivals say."""
+    from wmcdt_cli.methods.bc import server_view
+    from wmcdt_cli.semantics import SemanticEncoder
+
+    encoder = SemanticEncoder()
+    codes, received = np.zeros((2, 32), np.int64), np.ones((2, 32), np.int8)
+    header, arrived = np.zeros((2, 4), np.float32), np.array([True, False])
+    tokens, mask = server_view(encoder, codes, received, header, arrived, with_header=False)
+    assert tokens.shape[:2] == (2, 32) and mask.shape == (2, 32)
+    tokens, mask = server_view(encoder, codes, received, header, arrived, with_header=True)
+    assert tokens.shape[:2] == (2, 33) and mask[:, 32].tolist() == [1.0, 0.0]

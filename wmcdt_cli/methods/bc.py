@@ -176,10 +176,10 @@ class BcAgent:
                              header)
 
     def act(self, state: BcState, obs: dict, info: dict[str, Any], reception=None):
-        row = reception_row(reception, self.fixed.shape[0], bool(self.header.bits))
+        row = reception_row(reception, self.fixed.shape[0])
         with torch.inference_mode():
-            tokens, mask = server_view(self.encoder, *(None if x is None else x[None]
-                                                       for x in row))
+            tokens, mask = server_view(self.encoder, *(x[None] for x in row),
+                                       with_header=bool(self.header.bits))
             action = self.net(tokens, mask, torch.from_numpy(state.previous)[None])[0].numpy()
         action = action.astype(np.float32)
         return state._replace(previous=action), action, {}
@@ -190,25 +190,23 @@ class BcState(NamedTuple):
     previous: np.ndarray  # the command sent the slot before (the server knows it)
 
 
-def reception_row(reception, n: int, with_header: bool) -> tuple:
-    """(codes (N,), received (N,), header features (4,) or None, arrived ()) of a reception;
-    ``None`` (nothing sent or nothing received) is an empty one."""
+def reception_row(reception, n: int) -> tuple:
+    """(codes (N,), received (N,), header features (4,), arrived ()) of a reception; ``None``
+    (nothing sent or nothing received) is an empty one, a missing header zeros, not arrived."""
     received = np.zeros(n, np.int8) if reception is None else reception.received
     codes = np.zeros(n, np.int64) if reception is None else reception.codes
-    if not with_header:
-        return codes, received, None, np.array(False)
     arrived = reception is not None and reception.header is not None
     header = reception.header if arrived else np.zeros(4, np.float32)
     return codes, received, np.asarray(header, np.float32), np.array(arrived)
 
 
-def server_view(encoder: SemanticEncoder, codes, received, header, arrived):
+def server_view(encoder: SemanticEncoder, codes, received, header, arrived, with_header: bool):
     """The server's token set and 0/1 mask for (B, N) codes and masks, with the header as
-    position N where there is one; arrays in, tensors out."""
+    position N when the packets carry one; arrays in, tensors out."""
     received = torch.as_tensor(np.asarray(received))
     tokens = encoder.server_tokens(torch.as_tensor(np.asarray(codes)), received.bool())
     mask = received.float()
-    if header is not None:
+    if with_header:
         tokens, mask = append_header(tokens, mask, np.asarray(header), np.asarray(arrived))
     return tokens, mask
 
@@ -257,14 +255,15 @@ def _build_bc(agent: BcAgent, net: BcNet, directory, identity, encoder_artifact,
     log(f"fitting the controller for {params.train_steps} updates")
     with work_bar("bc: controller updates", params.train_steps) as advance, \
             counting_updates(advance):
-        fit_bc(net, encoder, data, params.train_steps, params, seed)
+        fit_bc(net, encoder, data, params.train_steps, params, seed, bool(agent.header.bits))
     for rnd in range(1, params.dagger_rounds + 1):
         log(f"DAgger round {rnd}: {params.dagger_episodes} flights of the clone, "
             f"{params.dagger_steps} updates")
         agent.net = net.eval()
         data = {k: np.concatenate([v, new]) for (k, v), new in zip(
             data.items(), dagger_round(agent, rnd, seed).values(), strict=True)}
-        fit_bc(net.train(), encoder, data, params.dagger_steps, params, seed + rnd)
+        fit_bc(net.train(), encoder, data, params.dagger_steps, params, seed + rnd,
+               bool(agent.header.bits))
     write_identity(directory, identity)
     torch.save(net.state_dict(), directory / "bc.pt.tmp")
     os.replace(directory / "bc.pt.tmp", directory / "bc.pt")
@@ -303,9 +302,7 @@ def dagger_round(agent: BcAgent, rnd: int, seed: int) -> dict[str, np.ndarray]:
             label = teacher.label(info)
             state, packet = agent.packet(state, obs)
             reception = send_packet(env, packet, info, n)
-            row = reception_row(reception, n, bool(agent.header.bits))
-            rows.append((*row[:2], np.zeros(4, np.float32) if row[2] is None else row[2],
-                         row[3], state.previous, label))
+            rows.append((*reception_row(reception, n), state.previous, label))
             state, action, _ = agent.act(state, obs, info, reception)
             if rng.random() < 0.5**rnd:
                 action = label
@@ -337,22 +334,20 @@ def _demo_packets(artifact, images, proprios, selector, budget, params, seed):
 
 
 def fit_bc(net: BcNet, encoder: SemanticEncoder, data: dict[str, np.ndarray], steps: int,
-           params: BcParams, seed: int) -> list[float]:
+           params: BcParams, seed: int, with_header: bool) -> list[float]:
     """Adam on the mean squared error to the oracle's actions; returns the loss per update.
-    ``data``: the rows of ``_demo_rows``; their headers are read only when the header has bits
-    (``arrived`` all False otherwise)."""
+    ``data``: the rows of ``_demo_rows``; their headers are read only ``with_header`` (the
+    packets carry one), as the agent reads them."""
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 0xB2])
     optimizer = torch.optim.Adam(net.parameters(), lr=params.lr)
-    with_header = bool(data["arrived"].any())
     net.train()
     losses = []
     for _ in range(steps):
         rows = rng.integers(0, len(data["label"]), params.batch_size)
         with torch.no_grad():
             tokens, mask = server_view(encoder, data["codes"][rows], data["received"][rows],
-                                       data["header"][rows] if with_header else None,
-                                       data["arrived"][rows])
+                                       data["header"][rows], data["arrived"][rows], with_header)
         action = net(tokens, mask, torch.from_numpy(data["previous"][rows]))
         loss = torch.mean((action - torch.from_numpy(data["label"][rows])) ** 2)
         optimizer.zero_grad(set_to_none=True)
