@@ -2,7 +2,8 @@
 held-out episodes of it.
 
     python benchmarks/probe_twin.py --run runs/EXP/wmcdt-civ/budget=96/seed=0 [--updates 1500]
-        [--twin mse=] [--twin twohot=reward_head=twohot] [--seed 0] [--out FILE.json]
+        [--twin mse=] [--twin twohot=reward_head=twohot] [--twin code=decoder=code]
+        [--seed 0] [--out FILE.json]
 
 A twin's diagnostics during training (``twin/collision_auc_k`` and the rest) are measured on
 the replay of its own agent, so two runs whose agents fly differently cannot be compared by
@@ -16,7 +17,10 @@ episodes (the replay's last fifth, in arrival order):
   slots (the true means are printed beside them), and the event and plain-slot squared errors;
 - ``collision AUC k=0`` and ``k=4``: rank AUC of −r̂ for "this slot is a collision" against
   every other held-out slot, from the twin's filtered state at the slot (k = 0) and from 4
-  prior steps after the state filtered 4 slots earlier (k = 4).
+  prior steps after the state filtered 4 slots earlier (k = 4);
+- ``code accuracy k=1`` and ``k=4``: the fraction of a slot's image codes that the decoder
+  gets right from k prior steps after the state filtered k slots earlier
+  (``TwinParams.decoder``: the most probable code, or the entry nearest the regressed vector).
 
 An event is the ``reward_in`` of an episode's final replay entry, whose observation is never
 sent (the episode has ended), so its received mask is empty: k = 0 is already foresight, one
@@ -51,7 +55,8 @@ LENGTH, BATCH = 32, 16
 
 
 def load(run: Path) -> tuple[dict, torch.Tensor, int]:
-    """The replay's arrays, all N (+ header) server tokens of every row, and the header size."""
+    """The replay's arrays (with ``codes``, every row's N image codes), all N (+ header)
+    server tokens of every row, and the twin's number of positions."""
     cfg = OmegaConf.create(yaml.safe_load((run / "config.yaml").read_text()))
     _, agent, _ = build_components(cfg, run)
     agent.prepare(log=lambda _: None)
@@ -64,6 +69,8 @@ def load(run: Path) -> tuple[dict, torch.Tensor, int]:
                                                         torch.as_tensor(data["proprio"][c])),
                                          encoder.codebook) for c in chunks])
         tokens = encoder.tokens(encoder.codebook[codes])
+    data = {**data, "codes": codes, "codebook_size": encoder.params.codebook_size,
+            "dictionary": (encoder.codebook.clone(), encoder.position_embedding.detach().clone())}
     if agent.model.twin.num_tokens > encoder.params.num_tokens:
         header = header_rows(data["proprio"], agent.header, tokens.shape[-1])
         tokens = torch.cat([tokens, header.unsqueeze(1).to(tokens.dtype)], dim=1)
@@ -77,6 +84,7 @@ def window(data: dict, tokens: torch.Tensor, rows: np.ndarray, masks: np.ndarray
     received = torch.as_tensor(masks.astype(np.float32))
     full = tokens[torch.as_tensor(rows)]
     return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
+            "codes": data["codes"][torch.as_tensor(rows)],
             "prev_action": torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], 1),
             "reward_in": torch.as_tensor(data["reward_in"][rows]),
             "cont": torch.as_tensor(data["cont"][rows]), "first": torch.as_tensor(first)}
@@ -86,7 +94,8 @@ def train_twin(params: TwinParams, data, tokens, positions: int, end: int, updat
                seed: int) -> RSSM:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    twin = RSSM(params, positions, tokens.shape[-1], data["action"].shape[1])
+    twin = RSSM(params, positions, tokens.shape[-1], data["action"].shape[1],
+                codebook_size=data["codebook_size"], image_tokens=data["codes"].shape[-1])
     optimizer = torch.optim.Adam(twin.parameters(), lr=3e-4)
     for _ in range(updates):
         rows = rng.integers(0, end - LENGTH, BATCH)[:, None] + np.arange(LENGTH)
@@ -104,13 +113,20 @@ def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
     """Every held-out slot t ≥ start + L − 1 as the last slot of its own window of L."""
     last = np.arange(start + LENGTH - 1, end)
     last = last[~data["first"][last]]
-    r_hat, ahead = [], []
+    r_hat, ahead, hits = [], [], {1: [], 4: []}
     for chunk in np.array_split(last, max(1, len(last) // 256)):
         rows = chunk[:, None] + np.arange(-LENGTH + 1, 1)
         batch = window(data, tokens, rows, data["received"][rows])
         states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
                              batch["first"], with_prior=False)
         r_hat.append(twin.reward(states[-1].features()))
+        truth = batch["codes"][:, -1]
+        for k in hits:  # filtered to t − k, k prior steps on: the codes of slot t
+            state = TwinState(states[-1 - k].h, states[-1 - k].u)
+            for j in range(k, 0, -1):
+                state = twin.imagine_step(state, batch["prev_action"][:, -j])
+            predicted = twin.predicted_codes(state.features(), *data["dictionary"])
+            hits[k].append((predicted == truth).float().mean(-1))
         state = TwinState(states[-5].h, states[-5].u)  # filtered to t − 4, 4 prior steps on
         for j in range(4, 0, -1):
             state = twin.imagine_step(state, batch["prev_action"][:, -j])
@@ -120,6 +136,7 @@ def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
     classes = event_classes(torch.as_tensor(r)).numpy()
     crash, success = classes == 1, classes == 2
     inside = np.array([not data["first"][t - 3:t + 1].any() for t in last])  # k=4 in one episode
+    accuracy = {k: torch.cat(v).numpy() for k, v in hits.items()}
     return {"slots": int(len(last)), "collisions": int(crash.sum()),
             "successes": int(success.sum()),
             "true reward at collision": float(r[crash].mean()) if crash.any() else None,
@@ -129,7 +146,9 @@ def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
             "event MSE": float(((r_hat - r) ** 2)[crash | success].mean()),
             "plain MSE": float(((r_hat - r) ** 2)[~(crash | success)].mean()),
             "collision AUC k=0": rank_auc(-r_hat, crash),
-            "collision AUC k=4": rank_auc(-ahead[inside], crash[inside])}
+            "collision AUC k=4": rank_auc(-ahead[inside], crash[inside]),
+            "code accuracy k=1": float(accuracy[1].mean()),
+            "code accuracy k=4": float(accuracy[4][inside].mean())}
 
 
 def main() -> None:

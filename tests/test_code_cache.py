@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_methods  # noqa: E402
 
 
-def _filled(encoder_every: int, slots: int = 200):
-    agent = bench_methods.make_agent("wmcdt")
+def _filled(encoder_every: int, slots: int = 200, agent=None):
+    agent = agent or bench_methods.make_agent("wmcdt")
     agent.params = dataclasses.replace(agent.params, encoder_every=encoder_every)
     learner = WmcdtLearner(agent, 0.99, 0)
     world = WorldParams()

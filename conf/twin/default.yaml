@@ -18,3 +18,4 @@ reward_bins: 41
 reward_symlog_limit: 3.0  # bins over ±symexp(3) ≈ ±19 reward units
 event_head: false         # a none / collision / success head with a balanced loss; r̂ its calibrated mixture (twin.events)
 event_weight: 1.0
+decoder: vector           # vector: regress each token vector | code: a categorical over the codebook per image position (twin.rssm)

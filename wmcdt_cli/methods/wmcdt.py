@@ -105,7 +105,8 @@ class WmcdtModel(nn.Module):
         p = encoder.params
         self.encoder = encoder
         # The twin's token set holds the N image positions and, with a header, one more.
-        self.twin = RSSM(twin, p.num_tokens + header_positions, p.token_dim, p.action_dim)
+        self.twin = RSSM(twin, p.num_tokens + header_positions, p.token_dim, p.action_dim,
+                         codebook_size=p.codebook_size, image_tokens=p.num_tokens)
         self.ac = ImaginationAC(twin.feature_dim, p.action_dim, params.control())
         self.gate = Gate(p.token_dim, params.gate_hidden)
         # V of the task return (r̂ alone, no price): CIV̂ estimates the task return, so its
@@ -203,7 +204,9 @@ def selector_bits(agent: WmcdtAgent):
     def bits_of(features: torch.Tensor) -> torch.Tensor:
         if not agent.selector.learned:
             return torch.full(features.shape[:-1], float(cap * bits) + header)
-        p = torch.sigmoid(model.gate(model.twin.decode(features)[..., :n, :]))
+        decoded = model.twin.decode(features, model.encoder.codebook,
+                                    model.encoder.position_embedding)
+        p = torch.sigmoid(model.gate(decoded[..., :n, :]))
         kept = (p > 0.5).sum(-1).clamp(max=cap)
         return kept.to(features.dtype) * bits + header
 

@@ -169,7 +169,8 @@ class WmcdtLearner:
         raw = self.replay.sample(self.rng, self.p.batch_size, self.length)
         encoder, put = self.model.encoder, self.compute.tensor
         with torch.no_grad(), torch.autocast(self.compute.device.type, enabled=False):
-            full = encoder.tokens(encoder.codebook[self._batch_codes(raw)]).float()
+            codes = self._batch_codes(raw)
+            full = encoder.tokens(encoder.codebook[codes]).float()
             if self.positions > self.n_image:  # the header's position, as the server embeds it
                 rows = header_rows(raw["proprio"], self.agent.header,
                                    full.shape[-1]).to(full.device)
@@ -179,7 +180,7 @@ class WmcdtLearner:
         action = put(raw["action"])
         prev = torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], dim=1)
         return {"tokens": full * received.unsqueeze(-1), "received": received, "full": full,
-                "prev_action": prev, "reward_in": put(raw["reward_in"]),
+                "codes": codes, "prev_action": prev, "reward_in": put(raw["reward_in"]),
                 "cont": put(raw["cont"]), "first": put(raw["first"]), "raw": raw}
 
     def _batch_codes(self, raw: dict) -> Tensor:
@@ -224,8 +225,9 @@ class WmcdtLearner:
             with torch.autocast(self.compute.device.type, enabled=False):  # codebook EMA in fp32
                 metrics.update(self._encoder(batch["raw"]))
         if self.updates % 50 == 0:
-            metrics.update(open_loop_errors(self.model.twin, batch, self.length // 4, self.gamma))
             encoder = self.model.encoder
+            metrics.update(open_loop_errors(self.model.twin, batch, self.length // 4, self.gamma,
+                                            encoder.codebook, encoder.position_embedding))
             metrics.update(event_diagnostics(self.model.twin, batch, states, encoder.codebook,
                                              encoder.position_embedding))
         return metrics

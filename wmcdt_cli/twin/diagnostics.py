@@ -12,8 +12,9 @@ split by event type or measured open loop, k slots ahead of what was filtered:
   actions, and rank slots by −r̂_t; the rank AUC of "slot t is a collision" (r ≤ −5) against
   every other slot of the same episode. 0.5 is chance; a twin that foresees crashes k slots
   ahead scores near 1.
-- ``twin/code_accuracy_k``: the fraction of image positions whose decoded vector, k imagined
-  slots ahead, is nearest to the codebook entry that was really observed there;
+- ``twin/code_accuracy_k``: the fraction of image positions whose decoded code, k imagined
+  slots ahead, is the codebook entry that was really observed there (the most probable one of
+  ``decoder=code``, or the entry nearest the regressed vector);
   ``twin/code_accuracy_0`` decodes the posterior itself (what the decoder can rebuild of the
   slot it has just filtered).
 - ``twin/code_persistence_k``: the same fraction for the trivial forecast "the code at slot
@@ -82,8 +83,9 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
         out[f"twin/reward_at_{name}"] = float(predicted[kind].mean()) if bool(kind.any()) \
             else float("nan")
     n = positions.shape[0]
-    truth = _codes(batch["full"][..., :n, :], codebook, positions)
-    posterior = (_codes(twin.decode(feats)[..., :n, :], codebook, positions) == truth)
+    truth = batch["codes"] if "codes" in batch else \
+        _codes(batch["full"][..., :n, :], codebook, positions)
+    posterior = twin.predicted_codes(feats, codebook, positions) == truth
     out["twin/code_accuracy_0"] = float(posterior.float().mean(-1)[valid].mean())
     for k in horizons:
         if k >= len(states):
@@ -93,7 +95,7 @@ def event_diagnostics(twin: RSSM, batch: dict[str, Tensor], states: list[TwinSta
         crash = (classes[:, k:] == 1) & keep
         scores = -twin.reward(ahead)[keep].float().cpu().numpy()
         out[f"twin/collision_auc_{k}"] = rank_auc(scores, crash[keep].cpu().numpy())
-        decoded = _codes(twin.decode(ahead)[..., :n, :], codebook, positions)
+        decoded = twin.predicted_codes(ahead, codebook, positions)
         hits = (decoded == truth[:, k:]).float().mean(-1)
         same = (truth[:, :-k] == truth[:, k:]).float().mean(-1)
         out[f"twin/code_accuracy_{k}"] = float(hits[keep].mean()) if bool(keep.any()) \

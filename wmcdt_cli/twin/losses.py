@@ -90,11 +90,14 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
 
     Batch keys: ``tokens`` (B, T, N, D) received tokens, ``received`` (B, T, N) the mask the
     posterior reads, ``full`` (B, T, N, D) all N tokens (decoder target, available under
-    centralised training), ``prev_action`` (B, T, A), ``reward_in`` (B, T) r_{t−1},
+    centralised training), ``codes`` (B, T, N_image) their code indices (needed by
+    ``decoder=code``), ``prev_action`` (B, T, A), ``reward_in`` (B, T) r_{t−1},
     ``cont`` (B, T) 0 at a terminal slot, ``first`` (B, T).
 
         L = Σ_t  w_y ‖ŷ_t − y_t‖² + w_r (r̂_{t−1} − r_{t−1})² + w_c BCE(ĉ_t, c_t)
                  + β_dyn KL_dyn + β_rep KL_rep
+
+    (``decoder=code``: the decoder term is the cross-entropy of the sent codes.)
 
     With ``reward_head=twohot`` the reward term is the two-hot cross-entropy (``twin.twohot``);
     with ``event_head`` it covers the event-free slots, and w_e × the event head's balanced
@@ -104,8 +107,7 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     states, priors, posts, before = observe(twin, batch["tokens"], batch["received"],
                                        batch["prev_action"], batch["first"])
     feats = torch.stack([s.features() for s in states], dim=1)
-    decoded = twin.decode(feats).float()  # the loss terms in fp32 under bf16 autocast
-    decoder = (decoded - batch["full"]).pow(2).sum(-1).mean()
+    decoder = twin.decoder_loss(feats, batch["full"], batch.get("codes"))  # fp32 terms
     valid = 1.0 - batch["first"].float()  # no r_{t−1} at an episode's first slot
     plain, events = _event_term(twin, feats, batch["reward_in"], valid)
     reward = (twin.reward_loss(feats, batch["reward_in"]) * plain).sum() / \
@@ -142,14 +144,15 @@ def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor):
 
 
 @torch.no_grad()
-def open_loop_errors(twin: RSSM, batch: dict[str, Tensor], context: int,
-                     gamma: float) -> dict[str, float]:
+def open_loop_errors(twin: RSSM, batch: dict[str, Tensor], context: int, gamma: float,
+                     codebook: Tensor | None = None,
+                     positions: Tensor | None = None) -> dict[str, float]:
     """Open-loop prediction error vs horizon and the imagined-vs-real return gap.
 
     The first ``context`` slots are filtered; the rest are imagined with the replayed actions
     and no tokens. Returns ``twin/open_loop_k`` (mean squared token error at horizon k) and
     ``twin/return_gap`` (mean |Σ γ^k r̂ − Σ γ^k r| over the imagined horizon), over sequences
-    that stay inside one episode.
+    that stay inside one episode. ``decoder=code`` decodes with ``codebook`` and ``positions``.
     """
     length = batch["tokens"].shape[1]
     inside = batch["first"][:, 1:].sum(1) == 0
@@ -165,7 +168,7 @@ def open_loop_errors(twin: RSSM, batch: dict[str, Tensor], context: int,
     for k, t in enumerate(range(context, length), start=1):
         state = twin.imagine_step(state, sub["prev_action"][:, t])
         feat = state.features()
-        error = (twin.decode(feat) - sub["full"][:, t]).pow(2).sum(-1).mean()
+        error = (twin.decode(feat, codebook, positions) - sub["full"][:, t]).pow(2).sum(-1).mean()
         if k in (1, 2, 4, 8, 16):
             out[f"twin/open_loop_{k}"] = error.item()
         imagined = imagined + gamma ** (k - 1) * twin.reward(feat)

@@ -30,6 +30,9 @@ class TwinParams:
     spaced in symlog space over ±``reward_symlog_limit``, cross-entropy; ``twin.twohot``).
     ``event_head``: a none / collision / success classifier with a class-balanced loss
     (weight ``event_weight``), whose calibrated mixture is r̂ (``twin.events``).
+    ``decoder``: ``vector`` regresses every position's token vector e_k + p_n (squared error);
+    ``code`` predicts each image position's code as a categorical over the codebook
+    (cross-entropy; the decoded vector is the expected one), and regresses the header's.
     """
 
     variant: str = "rssm"
@@ -49,6 +52,7 @@ class TwinParams:
     reward_symlog_limit: float = 3.0  # symexp(3) ≈ 19: the ±10 events and the shaping inside
     event_head: bool = False
     event_weight: float = 1.0
+    decoder: str = "vector"
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -59,6 +63,8 @@ class TwinParams:
             raise ValueError("twin.submask_fraction must lie in [0, 1]")
         if self.reward_head not in ("mse", "twohot"):
             raise ValueError(f"twin.reward_head must be mse or twohot, got {self.reward_head!r}")
+        if self.decoder not in ("vector", "code"):
+            raise ValueError(f"twin.decoder must be vector or code, got {self.decoder!r}")
         if self.reward_bins < 3 or self.reward_symlog_limit <= 0:
             raise ValueError("twin needs reward_bins >= 3 and reward_symlog_limit > 0")
 

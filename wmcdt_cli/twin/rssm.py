@@ -8,8 +8,12 @@
 
 The received set enters through a masked, permutation-invariant set encoder over codebook
 vectors plus position embeddings (``encoder.server_tokens``); the empty set is a valid input.
-Variants (``TwinParams.variant``) change the latent (stochastic / deterministic / none), drop
-the recurrence (h_t from (u_{t−1}, a_{t−1}) only) or the posterior's access to h_t.
+The decoder either regresses every position's vector (``decoder=vector``) or, with
+``decoder=code``, gives each image position a categorical over the K codebook entries (what was
+really sent is one of them; the nearest code of a regressed mean vector rarely is), and
+regresses only the header's vector. Variants (``TwinParams.variant``) change the latent
+(stochastic / deterministic / none), drop the recurrence (h_t from (u_{t−1}, a_{t−1}) only) or
+the posterior's access to h_t.
 """
 
 from __future__ import annotations
@@ -72,10 +76,15 @@ class SetEncoder(nn.Module):
 class RSSM(nn.Module):
     """See the module docstring. All methods take and return batch-first tensors."""
 
-    def __init__(self, params: TwinParams, num_tokens: int, token_dim: int, action_dim: int):
+    def __init__(self, params: TwinParams, num_tokens: int, token_dim: int, action_dim: int,
+                 codebook_size: int = 0, image_tokens: int | None = None):
         super().__init__()
         p = self.params = params
         self.num_tokens, self.token_dim, self.action_dim = num_tokens, token_dim, action_dim
+        self.image_tokens = num_tokens if image_tokens is None else image_tokens
+        self.codebook_size = codebook_size if p.decoder == "code" else 0
+        if p.decoder == "code" and codebook_size < 2:
+            raise ValueError("twin.decoder=code needs the codebook size (>= 2)")
         stoch = 0 if p.latent == "none" else p.stoch_dim
         self.stoch = stoch
         width = 2 * stoch if p.latent == "stochastic" else stoch
@@ -89,7 +98,10 @@ class RSSM(nn.Module):
         post_in = p.hidden_dim + (p.deter_dim if p.posterior_reads_state else 0)
         self.post_head = _mlp(post_in, p.hidden_dim, width) if stoch else None
         feat = p.feature_dim
-        self.decoder = _mlp(feat, p.hidden_dim, num_tokens * token_dim)
+        extra = num_tokens - self.image_tokens  # the header's position(s): always regressed
+        self.decoder = _mlp(feat, p.hidden_dim, self.image_tokens * self.codebook_size +
+                            extra * token_dim) if self.codebook_size else \
+            _mlp(feat, p.hidden_dim, num_tokens * token_dim)
         twohot = p.reward_head == "twohot"
         self.reward_head = _mlp(feat, p.hidden_dim, p.reward_bins if twohot else 1)
         if twohot:  # uniform at the start: E[r] = 0 (the bins are symmetric), DreamerV3's init
@@ -155,8 +167,47 @@ class RSSM(nn.Module):
         return TwinState(h, self.sample(self.prior(h), noise, h.shape[0]))
 
     # ---- heads --------------------------------------------------------------------------------
-    def decode(self, features: Tensor) -> Tensor:
-        return self.decoder(features).unflatten(-1, (self.num_tokens, self.token_dim))
+    def decode(self, features: Tensor, codebook: Tensor | None = None,
+               positions: Tensor | None = None) -> Tensor:
+        """ŷ: (..., N, D) token vectors. With ``decoder=code`` an image position's vector is the
+        expectation Σ_k p(k) e_k + p_n, so ``codebook`` (K, D) and ``positions`` are needed."""
+        if not self.codebook_size:
+            return self.decoder(features).unflatten(-1, (self.num_tokens, self.token_dim))
+        if codebook is None or positions is None:
+            raise ValueError("decoder=code decodes vectors only with the codebook and positions")
+        logits, extra = self._split(self.decoder(features))
+        image = torch.softmax(logits.float(), -1) @ codebook.float() + positions.float()
+        return torch.cat([image.to(extra.dtype), extra], dim=-2)
+
+    def code_logits(self, features: Tensor) -> Tensor:
+        """(..., N_image, K) logits of each image position's code (``decoder=code`` only)."""
+        return self._split(self.decoder(features))[0]
+
+    def decoder_loss(self, features: Tensor, full: Tensor, codes: Tensor | None) -> Tensor:
+        """The decoder term of eq. (losswm), mean over slots: Σ_n ‖ŷ_n − y_n‖² / N
+        (``vector``), or the mean cross-entropy of the sent codes (B, T, N_image) plus the
+        header's squared error (``code``)."""
+        out = self.decoder(features)
+        if not self.codebook_size:
+            decoded = out.unflatten(-1, (self.num_tokens, self.token_dim)).float()
+            return (decoded - full).pow(2).sum(-1).mean()
+        if codes is None:
+            raise ValueError("decoder=code needs the batch's codes")
+        logits, extra = self._split(out)
+        loss = F.cross_entropy(logits.float().flatten(0, -2), codes.flatten(), reduction="none")
+        loss = loss.view(codes.shape).sum(-1)
+        if extra.shape[-2]:
+            loss = loss + (extra.float() - full[..., self.image_tokens:, :]).pow(2).sum((-2, -1))
+        return loss.mean() / self.num_tokens
+
+    def predicted_codes(self, features: Tensor, codebook: Tensor, positions: Tensor) -> Tensor:
+        """(..., N_image) the decoder's code at each image position: the most probable
+        (``code``) or the entry nearest the regressed vector (``vector``)."""
+        if self.codebook_size:
+            return self.code_logits(features).argmax(-1)
+        content = self.decode(features)[..., :positions.shape[0], :] - positions
+        distance = torch.cdist(content.flatten(0, -2).float(), codebook.float())
+        return distance.min(-1).indices.reshape(content.shape[:-1])
 
     def reward(self, features: Tensor) -> Tensor:
         """r̂: the head's scalar, or the two-hot head's expectation; with the event head, its
@@ -184,6 +235,11 @@ class RSSM(nn.Module):
             return Gaussian(out, torch.zeros_like(out))
         mean, raw = out.chunk(2, dim=-1)
         return Gaussian(mean, F.softplus(raw) + self.params.min_std)
+
+    def _split(self, out: Tensor) -> tuple[Tensor, Tensor]:
+        n, k = self.image_tokens, self.codebook_size
+        logits = out[..., :n * k].unflatten(-1, (n, k))
+        return logits, out[..., n * k:].unflatten(-1, (self.num_tokens - n, self.token_dim))
 
     def _empty_embed(self, batch: int) -> Tensor:
         z = next(self.parameters())
