@@ -3,7 +3,7 @@ held-out episodes of it.
 
     python benchmarks/probe_twin.py --run runs/EXP/wmcdt-civ/budget=96/seed=0 [--updates 1500]
         [--twin mse=] [--twin twohot=reward_head=twohot] [--twin code=decoder=code]
-        [--seed 0] [--out FILE.json]
+        [--seed 0] [--received logged|all] [--out FILE.json]
 
 A twin's diagnostics during training (``twin/collision_auc_k`` and the rest) are measured on
 the replay of its own agent, so two runs whose agents fly differently cannot be compared by
@@ -22,6 +22,16 @@ episodes (the replay's last fifth, in arrival order):
   gets right from k prior steps after the state filtered k slots earlier
   (``TwinParams.decoder``: the most probable code, or the entry nearest the regressed vector).
 
+- ``state probe AUC filtered_4`` / ``imagined_4``: a class-balanced MLP probe of "slot t is a
+  collision" from the twin's features filtered at t − 4, and imagined from there to t, trained
+  on the twin's training slots and scored on the held-out ones: what the twin's state carries,
+  whatever its reward head makes of it. The same probe from ``blind_4`` (the proprio vector at
+  t − 4 and the actions t − 4 … t − 1) and ``tokens_4`` (that and the tokens received at
+  t − 4) is the floor and the ceiling of that figure on the same slots.
+
+``--received all`` trains and scores every twin with all N tokens received (rung 2's ceiling:
+the twin given everything), instead of the run's logged masks.
+
 An event is the ``reward_in`` of an episode's final replay entry, whose observation is never
 sent (the episode has ended), so its received mask is empty: k = 0 is already foresight, one
 slot ahead of the last tokens received.
@@ -37,6 +47,7 @@ import numpy as np
 import torch
 import yaml
 from omegaconf import OmegaConf
+from probe_tokens import probe_auc
 
 from wmcdt_cli.evaluate import build_components
 from wmcdt_cli.semantics import header_rows, nearest_codes
@@ -91,7 +102,7 @@ def window(data: dict, tokens: torch.Tensor, rows: np.ndarray, masks: np.ndarray
 
 
 def train_twin(params: TwinParams, data, tokens, positions: int, end: int, updates: int,
-               seed: int) -> RSSM:
+               seed: int, received: str = "logged") -> RSSM:
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     twin = RSSM(params, positions, tokens.shape[-1], data["action"].shape[1],
@@ -99,7 +110,9 @@ def train_twin(params: TwinParams, data, tokens, positions: int, end: int, updat
     optimizer = torch.optim.Adam(twin.parameters(), lr=3e-4)
     for _ in range(updates):
         rows = rng.integers(0, end - LENGTH, BATCH)[:, None] + np.arange(LENGTH)
-        masks = training_masks(data["received"][rows], rng, params.submask_fraction)
+        logged = data["received"][rows]
+        masks = training_masks(logged if received == "logged" else np.ones_like(logged), rng,
+                               params.submask_fraction)
         loss, _, _ = twin_loss(twin, window(data, tokens, rows, masks))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -109,46 +122,74 @@ def train_twin(params: TwinParams, data, tokens, positions: int, end: int, updat
 
 
 @torch.no_grad()
-def score(twin: RSSM, data, tokens, start: int, end: int) -> dict:
-    """Every held-out slot t ≥ start + L − 1 as the last slot of its own window of L."""
+def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
+    """Every slot t ≥ start + L − 1 of [start, end) as the last slot of its own window of L:
+    r̂ filtered (k = 0) and 4 prior steps ahead, the code hits k = 1 and 4 slots ahead, and the
+    twin's features filtered at t − 4 and imagined from there to t (for the state probes)."""
     last = np.arange(start + LENGTH - 1, end)
     last = last[~data["first"][last]]
-    r_hat, ahead, hits = [], [], {1: [], 4: []}
+    out = {key: [] for key in ("r_hat", "ahead", "hits_1", "hits_4", "filtered_4", "imagined_4")}
     for chunk in np.array_split(last, max(1, len(last) // 256)):
         rows = chunk[:, None] + np.arange(-LENGTH + 1, 1)
-        batch = window(data, tokens, rows, data["received"][rows])
+        batch = window(data, tokens, rows, data["received"][rows] if masks is None else
+                       masks[rows])
         states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
                              batch["first"], with_prior=False)
-        r_hat.append(twin.reward(states[-1].features()))
-        truth = batch["codes"][:, -1]
-        for k in hits:  # filtered to t − k, k prior steps on: the codes of slot t
+        out["r_hat"].append(twin.reward(states[-1].features()))
+        for k in (1, 4):  # filtered to t − k, k prior steps on: slot t
             state = TwinState(states[-1 - k].h, states[-1 - k].u)
             for j in range(k, 0, -1):
                 state = twin.imagine_step(state, batch["prev_action"][:, -j])
             predicted = twin.predicted_codes(state.features(), *data["dictionary"])
-            hits[k].append((predicted == truth).float().mean(-1))
-        state = TwinState(states[-5].h, states[-5].u)  # filtered to t − 4, 4 prior steps on
-        for j in range(4, 0, -1):
-            state = twin.imagine_step(state, batch["prev_action"][:, -j])
-        ahead.append(twin.reward(state.features()))
-    r_hat, ahead = torch.cat(r_hat).numpy(), torch.cat(ahead).numpy()
+            out[f"hits_{k}"].append((predicted == batch["codes"][:, -1]).float().mean(-1))
+        out["ahead"].append(twin.reward(state.features()))
+        out["filtered_4"].append(states[-5].features())
+        out["imagined_4"].append(state.features())
+    arrays = {key: torch.cat(v).numpy() for key, v in out.items()}
     r = data["reward_in"][last]
-    classes = event_classes(torch.as_tensor(r)).numpy()
+    arrays["classes"] = event_classes(torch.as_tensor(r)).numpy()
+    arrays["reward"] = r
+    arrays["inside"] = np.array([not data["first"][t - 3:t + 1].any() for t in last])
+    # the same question without the twin: what a blind predictor knows at t − 4 (proprio and
+    # the next 4 actions), and that plus the tokens received at t − 4 (rung 1 on these slots)
+    steps = last[:, None] + np.arange(-4, 0)
+    arrays["blind_4"] = np.concatenate([data["proprio"][last - 4],
+                                        data["action"][steps].reshape(len(last), -1)], 1)
+    sent = tokens[torch.as_tensor(last - 4)] * torch.as_tensor(
+        (data["received"] if masks is None else masks)[last - 4], dtype=tokens.dtype)[..., None]
+    arrays["tokens_4"] = np.concatenate([arrays["blind_4"], sent.flatten(1).numpy()], 1)
+    return arrays
+
+
+def state_probe(train: dict, test: dict, key: str, seed: int) -> float:
+    """Held-out AUC of a class-balanced MLP probe of "slot t is a collision" from the twin's
+    features ``key`` (trained on the twin's own training slots): what its state carries,
+    whatever its reward head makes of it."""
+    keep_train, keep_test = train["inside"], test["inside"]
+    return probe_auc("mlp", train[key][keep_train], test[key][keep_test],
+                     train["classes"][keep_train] == 1, test["classes"][keep_test] == 1, seed)
+
+
+def score(test: dict, train: dict | None = None, seed: int = 0) -> dict:
+    r, r_hat, classes, inside = test["reward"], test["r_hat"], test["classes"], test["inside"]
     crash, success = classes == 1, classes == 2
-    inside = np.array([not data["first"][t - 3:t + 1].any() for t in last])  # k=4 in one episode
-    accuracy = {k: torch.cat(v).numpy() for k, v in hits.items()}
-    return {"slots": int(len(last)), "collisions": int(crash.sum()),
-            "successes": int(success.sum()),
-            "true reward at collision": float(r[crash].mean()) if crash.any() else None,
-            "reward at collision": float(r_hat[crash].mean()) if crash.any() else None,
-            "true reward at success": float(r[success].mean()) if success.any() else None,
-            "reward at success": float(r_hat[success].mean()) if success.any() else None,
-            "event MSE": float(((r_hat - r) ** 2)[crash | success].mean()),
-            "plain MSE": float(((r_hat - r) ** 2)[~(crash | success)].mean()),
-            "collision AUC k=0": rank_auc(-r_hat, crash),
-            "collision AUC k=4": rank_auc(-ahead[inside], crash[inside]),
-            "code accuracy k=1": float(accuracy[1].mean()),
-            "code accuracy k=4": float(accuracy[4][inside].mean())}
+    event = crash | success
+    out = {"slots": int(len(r)), "collisions": int(crash.sum()),
+           "successes": int(success.sum()),
+           "true reward at collision": float(r[crash].mean()) if crash.any() else None,
+           "reward at collision": float(r_hat[crash].mean()) if crash.any() else None,
+           "true reward at success": float(r[success].mean()) if success.any() else None,
+           "reward at success": float(r_hat[success].mean()) if success.any() else None,
+           "event MSE": float(((r_hat - r) ** 2)[event].mean()),
+           "plain MSE": float(((r_hat - r) ** 2)[~event].mean()),
+           "collision AUC k=0": rank_auc(-r_hat, crash),
+           "collision AUC k=4": rank_auc(-test["ahead"][inside], crash[inside]),
+           "code accuracy k=1": float(test["hits_1"].mean()),
+           "code accuracy k=4": float(test["hits_4"][inside].mean())}
+    if train is not None:
+        for key in ("blind_4", "tokens_4", "filtered_4", "imagined_4"):
+            out[f"state probe AUC {key}"] = state_probe(train, test, key, seed)
+    return out
 
 
 def main() -> None:
@@ -157,6 +198,9 @@ def main() -> None:
     parser.add_argument("--twin", action="append", default=None, metavar="NAME=k=v,...")
     parser.add_argument("--updates", type=int, default=1500)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--received", choices=("logged", "all"), default="logged",
+                        help="the masks the twin trains and is scored on: the run's received "
+                             "tokens, or all N (the twin given every token: rung 2's ceiling)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -169,8 +213,11 @@ def main() -> None:
         name, _, overrides = spec.partition("=")
         fields = dict(item.split("=", 1) for item in overrides.split(",") if item)
         params = TwinParams(**{k: yaml.safe_load(v) for k, v in fields.items()})
-        twin = train_twin(params, data, tokens, positions, split, args.updates, args.seed)
-        results[name] = score(twin, data, tokens, split, size)
+        twin = train_twin(params, data, tokens, positions, split, args.updates, args.seed,
+                          args.received)
+        masks = None if args.received == "logged" else np.ones_like(data["received"])
+        results[name] = score(collect(twin, data, tokens, split, size, masks),
+                              collect(twin, data, tokens, 0, split, masks), args.seed)
         print(name, json.dumps(results[name]), flush=True)
     if args.out:
         Path(args.out).write_text(json.dumps(results, indent=1) + "\n")

@@ -31,6 +31,7 @@ def _batch(codes: torch.Tensor, codebook: torch.Tensor, positions: torch.Tensor)
 
 
 def test_uniform_logits_cost_log_k_per_image_position_and_decode_the_mean_entry():
+    """−log p of a slot's tokens is summed over its positions, as the ELBO's likelihood is."""
     twin = _twin()
     torch.nn.init.zeros_(twin.decoder[-1].weight)
     torch.nn.init.zeros_(twin.decoder[-1].bias)  # every logit and the header's vector are 0
@@ -39,7 +40,7 @@ def test_uniform_logits_cost_log_k_per_image_position_and_decode_the_mean_entry(
     batch = _batch(codes, codebook, positions)
     features = torch.randn(2, 3, twin.params.feature_dim)
     header_error = batch["full"][..., N_IMAGE:, :].pow(2).sum((-2, -1)).mean()
-    expected = (N_IMAGE * math.log(K) + header_error.item()) / (N_IMAGE + 1)
+    expected = N_IMAGE * math.log(K) + header_error.item()  # the slot's −log-likelihood
     assert twin.decoder_loss(features, batch["full"], codes).item() == pytest.approx(expected)
     decoded = twin.decode(features, codebook, positions)
     assert decoded.shape == (2, 3, N_IMAGE + 1, D)
@@ -70,7 +71,7 @@ def test_the_code_decoder_learns_the_codes_that_were_sent():
     with torch.no_grad():
         predicted = twin.predicted_codes(features, codebook, positions)
     assert (predicted == batch["codes"]).float().mean() > 0.95
-    assert metrics["twin/decoder"] < 0.5 * math.log(K)
+    assert metrics["twin/decoder"] < 0.5 * N_IMAGE * math.log(K)
 
 
 def test_the_code_decoder_needs_codes_and_a_codebook():
@@ -112,7 +113,7 @@ def test_a_wmcdt_learner_update_trains_the_code_decoder_on_the_replayed_codes():
     _, learner = _filled(encoder_every=0, slots=80, agent=agent)
     learner.updates = 50  # the update that also logs the diagnostics
     metrics = learner.update()
-    assert metrics["twin/decoder"] == pytest.approx(math.log(256), rel=0.1)  # ~uniform at first
+    assert metrics["twin/decoder"] == pytest.approx(32 * math.log(256), rel=0.1)  # ~uniform
     assert 0.0 <= metrics["twin/code_accuracy_0"] <= 1.0
     assert math.isfinite(metrics["twin/open_loop_1"])
     assert learner.model.twin.codebook_size == 256

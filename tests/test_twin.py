@@ -12,6 +12,7 @@ from wmcdt_cli.twin import (
     Gaussian,
     SetEncoder,
     TwinParams,
+    TwinState,
     kl_terms,
     observe,
     training_masks,
@@ -246,3 +247,43 @@ def test_twin_params_from_dict():
         twin_params_from_dict({"variant": "transformer"})
     with pytest.raises(ValueError, match="variant"):
         twin_params_from_dict({"name": "transformer"})
+
+
+def test_overshooting_fits_the_reward_head_on_imagined_states_inside_one_episode():
+    """K = 1: the reward head's squared error on the state imagined one prior step from each
+    posterior state with the replayed action, against the next slot's reward; a pair that
+    crosses an episode start is left out, and the gradient reaches the dynamics."""
+    from wmcdt_cli.twin.losses import overshoot_loss
+
+    twin, batch = _twin("deterministic"), _batch()  # a deterministic prior: no sampling noise
+    states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
+                         batch["first"])
+    expected, count = 0.0, 0
+    for b in range(B):
+        for t in range(T - 1):
+            if batch["first"][b, t + 1]:
+                continue  # slot t + 1 starts an episode: no imagined step into it
+            state = TwinState(states[t].h[b:b + 1], states[t].u[b:b + 1])
+            ahead = twin.imagine_step(state, batch["prev_action"][b:b + 1, t + 1])
+            error = twin.reward(ahead.features()).detach() - batch["reward_in"][b, t + 1]
+            expected += float(error.pow(2))
+            count += 1
+    loss = overshoot_loss(twin, states, batch, 1)
+    assert loss.item() == pytest.approx(expected / count, rel=1e-5)
+    changed = {**batch, "reward_in": batch["reward_in"].clone()}
+    changed["reward_in"][1, 3] = 1e3  # the start of sequence 1's second episode
+    assert overshoot_loss(twin, states, changed, 1).item() == pytest.approx(loss.item())
+    loss.backward()
+    assert twin.step_in[0].weight.grad.abs().sum() > 0
+
+
+def test_the_twin_loss_adds_the_overshooting_term_only_when_asked():
+    torch.manual_seed(0)
+    params = TwinParams(deter_dim=16, stoch_dim=4, hidden_dim=16, overshoot=3)
+    twin = RSSM(params, num_tokens=N, token_dim=D, action_dim=A)
+    _, metrics, _ = twin_loss(twin, _batch())
+    assert metrics["twin/overshoot"] > 0
+    _, metrics, _ = twin_loss(_twin(), _batch())
+    assert "twin/overshoot" not in metrics
+    with pytest.raises(ValueError, match="overshoot"):
+        TwinParams(overshoot=-1)

@@ -119,6 +119,10 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     if events is not None:
         loss = loss + p.event_weight * events
         metrics["twin/events"] = events.item()
+    if p.overshoot:
+        ahead = overshoot_loss(twin, states, batch, p.overshoot)
+        loss = loss + p.overshoot_weight * ahead
+        metrics["twin/overshoot"] = ahead.item()
     if twin.stoch:
         stochastic = p.latent == "stochastic"
         free = p.free_nats if stochastic else 0.0
@@ -130,7 +134,35 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     return loss, metrics, (states, before)
 
 
-def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor):
+def overshoot_loss(twin: RSSM, states: list[TwinState], batch: dict[str, Tensor],
+                   horizon: int) -> Tensor:
+    """The reward (and event) terms of ``twin_loss`` on states imagined j = 1..K prior steps
+    from each posterior state t with the replayed actions, against the rewards of slot t + j,
+    mean over j (PlaNet's latent overshooting). Imagination scores the actor's rollouts with
+    the heads on prior states, which the posterior-only loss never fits; a state whose window
+    crosses an episode start is left out. Gradients reach the dynamics and the start states."""
+    length = len(states)
+    h = torch.stack([s.h for s in states], 1)
+    u = torch.stack([s.u for s in states], 1)
+    starts = batch["first"].to(torch.int64).cumsum(1)
+    total, terms = h.new_zeros(()), 0
+    for j in range(1, min(horizon, length - 1) + 1):
+        state = TwinState(h[:, :length - j].flatten(0, 1), u[:, :length - j].flatten(0, 1))
+        for i in range(1, j + 1):  # a_{t+i−1} is prev_action[:, t + i]
+            action = batch["prev_action"][:, i:length - j + i].flatten(0, 1)
+            state = twin.imagine_step(state, action)
+        feats = state.features().unflatten(0, (h.shape[0], length - j))
+        inside = (starts[:, j:] == starts[:, :-j]).to(feats.dtype)
+        plain, events = _event_term(twin, feats, batch["reward_in"][:, j:], inside,
+                                    track=False)
+        reward = (twin.reward_loss(feats, batch["reward_in"][:, j:]) * plain).sum() / \
+            plain.sum().clamp(min=1.0)
+        total = total + reward + (0.0 if events is None else twin.params.event_weight * events)
+        terms += 1
+    return total / max(terms, 1)
+
+
+def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor, track: bool = True):
     """(slots the reward head fits, the event head's balanced loss or None). With the event
     head the reward head fits the event-free slots only (``twin.events``), and the head's
     running class frequencies and event rewards take one step on this batch."""
@@ -138,7 +170,8 @@ def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor):
         return valid, None
     classes = event_classes(reward)
     mask = valid.bool()
-    twin.event_head.track(reward, mask)
+    if track:
+        twin.event_head.track(reward, mask)
     loss = balanced_cross_entropy(twin.event_head(feats), classes, mask)
     return valid * (classes == 0).to(valid.dtype), loss
 

@@ -30,6 +30,9 @@ class TwinParams:
     spaced in symlog space over ±``reward_symlog_limit``, cross-entropy; ``twin.twohot``).
     ``event_head``: a none / collision / success classifier with a class-balanced loss
     (weight ``event_weight``), whose calibrated mixture is r̂ (``twin.events``).
+    ``overshoot``: the reward (and event) heads are also fitted on states imagined 1..K prior
+    steps ahead of every posterior state along the replayed actions (PlaNet's latent
+    overshooting, applied to the heads imagination reads), weight ``overshoot_weight``; 0 off.
     ``decoder``: ``vector`` regresses every position's token vector e_k + p_n (squared error);
     ``code`` predicts each image position's code as a categorical over the codebook
     (cross-entropy; the decoded vector is the expected one), and regresses the header's.
@@ -53,6 +56,8 @@ class TwinParams:
     event_head: bool = False
     event_weight: float = 1.0
     decoder: str = "vector"
+    overshoot: int = 0
+    overshoot_weight: float = 1.0
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -65,6 +70,8 @@ class TwinParams:
             raise ValueError(f"twin.reward_head must be mse or twohot, got {self.reward_head!r}")
         if self.decoder not in ("vector", "code"):
             raise ValueError(f"twin.decoder must be vector or code, got {self.decoder!r}")
+        if self.overshoot < 0 or self.overshoot_weight < 0:
+            raise ValueError("twin.overshoot and twin.overshoot_weight must be >= 0")
         if self.reward_bins < 3 or self.reward_symlog_limit <= 0:
             raise ValueError("twin needs reward_bins >= 3 and reward_symlog_limit > 0")
 

@@ -185,8 +185,10 @@ class RSSM(nn.Module):
 
     def decoder_loss(self, features: Tensor, full: Tensor, codes: Tensor | None) -> Tensor:
         """The decoder term of eq. (losswm), mean over slots: Σ_n ‖ŷ_n − y_n‖² / N
-        (``vector``), or the mean cross-entropy of the sent codes (B, T, N_image) plus the
-        header's squared error (``code``)."""
+        (``vector``), or −log p(y_t | h_t, u_t) of the sent codes (B, T, N_image), the
+        cross-entropy summed over the image positions, plus the header's squared error
+        (``code``). The sum is the ELBO's likelihood of a slot's N tokens; a mean over
+        positions would price a token's information N times below the KL that carries it."""
         out = self.decoder(features)
         if not self.codebook_size:
             decoded = out.unflatten(-1, (self.num_tokens, self.token_dim)).float()
@@ -198,7 +200,7 @@ class RSSM(nn.Module):
         loss = loss.view(codes.shape).sum(-1)
         if extra.shape[-2]:
             loss = loss + (extra.float() - full[..., self.image_tokens:, :]).pow(2).sum((-2, -1))
-        return loss.mean() / self.num_tokens
+        return loss.mean()
 
     def predicted_codes(self, features: Tensor, codebook: Tensor, positions: Tensor) -> Tensor:
         """(..., N_image) the decoder's code at each image position: the most probable
