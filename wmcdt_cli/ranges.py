@@ -130,7 +130,8 @@ RANGES: dict[str, Range] = {
     "encoder.dead_code_fraction": PROBABILITY, "encoder.context_*": COUNT0, "encoder.*": COUNT,
     "twin.min_std": POSITIVE, "twin.free_nats": NONNEG, "twin.kl_*": NONNEG,
     "twin.*_weight": NONNEG, "twin.submask_fraction": PROBABILITY,
-    "twin.reward_symlog_limit": POSITIVE, "twin.reward_bins": at_least(3), "twin.*": COUNT,
+    "twin.reward_symlog_limit": POSITIVE, "twin.reward_bins": at_least(3),
+    "twin.overshoot": COUNT0, "twin.*": COUNT,
     "selector.positions": COUNT0,
 }
 
