@@ -1,6 +1,8 @@
 """Soft actor-critic (Haarnoja et al. 2018), the policy optimiser of MBPO, as plain functions.
 
-Each loss returns ``(loss, metrics)``; the networks are passed in, no state is kept here.
+Each loss returns its tensor; the networks are passed in, no state is kept here. What a
+learner logs it computes itself, on the updates it logs (a float per metric is a sync and a
+handful of small ops, every update).
 """
 
 from __future__ import annotations
@@ -35,21 +37,46 @@ class SquashedGaussianActor(nn.Module):
         return torch.tanh(u), normal - jacobian
 
 
-class TwinQ(nn.Module):
-    """Q₁, Q₂ (z, a) → two (B,) estimates (clipped double-Q)."""
+class CriticEnsemble(nn.Module):
+    """M critics (z, a) → (M, B) as one network: each layer's M weight matrices are stacked, so
+    the M MLPs run as one batched matrix product per layer instead of M small ones (MBPO's
+    reward pair Q₁, Q₂ and cost pair C₁, C₂ are its M = 4 members).
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: int):
+    Each member starts as ``nn.Linear`` layers would (uniform in ±1/√fan_in); ``weights[l]`` is
+    (M, fan_in, fan_out) and ``biases[l]`` (M, 1, fan_out).
+    """
+
+    def __init__(self, members: int, obs_dim: int, action_dim: int, hidden: int):
         super().__init__()
+        self.obs_dim, dims = obs_dim, [obs_dim + action_dim, hidden, hidden, 1]
+        layers = [[nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:], strict=True)]
+                  for _ in range(members)]
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.stack([m[i].weight.detach().T for m in layers]))
+            for i in range(3))
+        self.biases = nn.ParameterList(
+            nn.Parameter(torch.stack([m[i].bias.detach()[None] for m in layers]))
+            for i in range(3))
 
-        def q() -> nn.Sequential:
-            return nn.Sequential(nn.Linear(obs_dim + action_dim, hidden), nn.ReLU(),
-                                 nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+    def forward(self, z: Tensor, a: Tensor, frozen: bool = False,
+                members: int | None = None) -> Tensor:
+        """(B, obs) states and (B, act) actions, shared by all members → (M, B) estimates, or
+        the first ``members`` of them only where given (with ``frozen``).
 
-        self.q1, self.q2 = q(), q()
-
-    def forward(self, z: Tensor, a: Tensor) -> tuple[Tensor, Tensor]:
-        x = torch.cat([z, a], dim=-1)
-        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+        ``frozen``: the weights as constants, so gradients reach ``a`` alone (the actor's step);
+        the first layer is then split as W_z z + W_a a, and its backward pass is a product with
+        the action's few columns instead of all of [z, a].
+        """
+        params = (*self.weights, *self.biases)
+        if frozen:
+            w1, w2, w3, b1, b2, b3 = (t.detach()[:members] for t in params)
+            h = torch.baddbmm(b1, z.expand(len(w1), -1, -1), w1[:, :self.obs_dim])
+            h = h + torch.bmm(a.expand(len(w1), -1, -1), w1[:, self.obs_dim:])
+        else:
+            w1, w2, w3, b1, b2, b3 = params
+            h = torch.baddbmm(b1, torch.cat([z, a], dim=-1).expand(len(w1), -1, -1), w1)
+        h = torch.baddbmm(b2, h.relu(), w2).relu()
+        return torch.baddbmm(b3, h, w3).squeeze(-1)
 
 
 def soft_q_target(reward: Tensor, done: Tensor, next_q1: Tensor, next_q2: Tensor,
@@ -59,11 +86,10 @@ def soft_q_target(reward: Tensor, done: Tensor, next_q1: Tensor, next_q2: Tensor
     return reward + gamma * (1.0 - done) * soft
 
 
-def sac_critic_loss(q1: Tensor, q2: Tensor, target: Tensor) -> tuple[Tensor, dict[str, float]]:
-    """½ E[(Q₁ − y)²] + ½ E[(Q₂ − y)²], y a constant."""
-    target = target.detach()
-    loss = 0.5 * ((q1 - target).pow(2).mean() + (q2 - target).pow(2).mean())
-    return loss, {"train/q_loss": loss.item(), "train/q_mean": q1.mean().item()}
+def sac_critic_loss(q: Tensor, target: Tensor) -> Tensor:
+    """½ Σ_m E[(Q_m − y_m)²] over (M, B) estimates and their (M, B) targets, y constants: for
+    one twin pair with one target, ½ E[(Q₁ − y)²] + ½ E[(Q₂ − y)²]."""
+    return 0.5 * (q - target.detach()).pow(2).mean(-1).sum()
 
 
 def cost_q_target(cost: Tensor, done: Tensor, next_c1: Tensor, next_c2: Tensor,
@@ -73,23 +99,20 @@ def cost_q_target(cost: Tensor, done: Tensor, next_c1: Tensor, next_c2: Tensor,
     return cost + gamma * (1.0 - done) * torch.max(next_c1, next_c2)
 
 
-def sac_actor_loss(value: Tensor, log_prob: Tensor,
-                   temperature: float) -> tuple[Tensor, dict[str, float]]:
+def sac_actor_loss(value: Tensor, log_prob: Tensor, temperature: float) -> Tensor:
     """E[τ log π(a|z) − Q(z, a)], a ~ π(·|z) reparameterised (SAC eq. 7); ``value`` is the
     critic's estimate at (z, a), e.g. min(Q₁, Q₂) − α max(C₁, C₂) for a shaped objective."""
-    loss = (temperature * log_prob - value).mean()
-    return loss, {"train/actor_loss": loss.item(), "train/entropy": -log_prob.mean().item()}
+    return (temperature * log_prob - value).mean()
 
 
-def temperature_loss(log_temperature: Tensor, log_prob: Tensor,
-                     target_entropy: float) -> tuple[Tensor, dict[str, float]]:
-    """−E[log τ (log π(a|z) + H̄)]: raises τ while the entropy is below H̄ (SAC v2, eq. 18)."""
-    loss = -(log_temperature * (log_prob.detach() + target_entropy)).mean()
-    return loss, {"train/temperature": log_temperature.exp().item()}
+def temperature_grad(log_prob: Tensor, target_entropy: float) -> Tensor:
+    """∂/∂ log τ of −E[log τ (log π(a|z) + H̄)] (SAC v2, eq. 18), in closed form: the loss is
+    linear in log τ, so its gradient −E[log π + H̄] needs no backward pass. Descending it
+    raises τ while the entropy is below H̄."""
+    return -(log_prob.detach() + target_entropy).mean()
 
 
 @torch.no_grad()
 def polyak(target: nn.Module, source: nn.Module, rate: float) -> None:
-    """θ̄ ← (1 − ρ) θ̄ + ρ θ."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.lerp_(s, rate)
+    """θ̄ ← (1 − ρ) θ̄ + ρ θ, all tensors in one multi-tensor call."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), rate)

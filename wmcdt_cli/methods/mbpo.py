@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..control.sac import SquashedGaussianActor, TwinQ
+from ..control.sac import CriticEnsemble, SquashedGaussianActor
 from ..selection import Gate
 from ..semantics import SemanticEncoder
 from .learned import LearnedTokenAgent, gate_start
@@ -107,8 +107,8 @@ def pooled_embedding(tokens: Tensor, mask: Tensor) -> Tensor:
     w = mask.to(tokens.dtype).unsqueeze(-1)
     count = w.sum(-2)
     mean = (tokens * w).sum(-2) / count.clamp(min=1.0)
-    peak = torch.where(w > 0, tokens, torch.full_like(tokens, -1e4)).amax(-2)
-    peak = torch.where(count > 0, peak, torch.zeros_like(peak))
+    peak = torch.where(w > 0, tokens, -1e4).amax(-2)  # scalar fills: no (…, N, D) temporaries
+    peak = torch.where(count > 0, peak, 0.0)
     return torch.cat([mean, peak, count / mask.shape[-1]], dim=-1)
 
 
@@ -139,7 +139,8 @@ class DynamicsEnsemble(nn.Module):
 
     def __init__(self, members: int, obs_dim: int, action_dim: int, hidden: int, layers: int):
         super().__init__()
-        n_in, self.n_out = obs_dim + action_dim, obs_dim + 2
+        n_in = self.n_in = obs_dim + action_dim
+        self.n_out = obs_dim + 2
         dims = [n_in] + [hidden] * layers
         self.body = nn.ModuleList(EnsembleLinear(members, a, b)
                                   for a, b in zip(dims[:-1], dims[1:], strict=True))
@@ -152,7 +153,10 @@ class DynamicsEnsemble(nn.Module):
 
     def forward(self, z: Tensor, a: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(E, B, ·) inputs → mean (E, B, n_out), log-variance (E, B, n_out), done logit (E, B)."""
-        x = (torch.cat([z, a], dim=-1) - self.in_mean) / self.in_std
+        return self.standardised((torch.cat([z, a], dim=-1) - self.in_mean) / self.in_std)
+
+    def standardised(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``forward`` of inputs [z, a] already standardised by the stored statistics."""
         for layer in self.body:
             x = nn.functional.silu(layer(x))
         out = self.head(x)
@@ -162,14 +166,64 @@ class DynamicsEnsemble(nn.Module):
         return mean, logvar, done.squeeze(-1)
 
 
+# MBPO's critics before they were stacked: model keys of a checkpoint written then, mapped onto
+# the members (Q₁, Q₂, C₁, C₂) of the stacked ensembles that replaced them
+OLD_CRITICS = {"critics": ("critic", "cost_critic"),
+               "critics_target": ("critic_target", "cost_target")}
+
+
+def stack_old_critics(state: dict, prefix: str = "") -> None:
+    """Rewrite, in place, a state dict's twin critics ``critic.q1.0.weight`` … into the stacked
+    ``critics.weights.0`` … layout (nn.Linear's (out, in) weights become (in, out))."""
+    for new, pairs in OLD_CRITICS.items():
+        names = [f"{prefix}{pair}.{q}" for pair in pairs for q in ("q1", "q2")]
+        if f"{names[0]}.0.weight" not in state:
+            continue
+        for i, layer in enumerate((0, 2, 4)):
+            state[f"{prefix}{new}.weights.{i}"] = torch.stack(
+                [state.pop(f"{n}.{layer}.weight").T for n in names])
+            state[f"{prefix}{new}.biases.{i}"] = torch.stack(
+                [state.pop(f"{n}.{layer}.bias")[None] for n in names])
+
+
+def stack_old_critic_adam(state: dict) -> dict:
+    """The critics' Adam state of such a checkpoint (24 tensors: Q₁, Q₂, C₁, C₂ × 3 layers ×
+    weight, bias, in ``stack_old_critics``'s member order) for the six stacked tensors; a state
+    that is already stacked is returned as it is."""
+    (group,) = state["param_groups"]
+    if len(group["params"]) != 24:
+        return state
+    old, stacked = state["state"], {}
+    for new in range(6) if old else ():
+        layer, bias = new % 3, new >= 3
+        per_member = [old[group["params"][6 * k + 2 * layer + bias]] for k in range(4)]
+        stacked[new] = {"step": torch.as_tensor(per_member[0]["step"]).clone(), **{
+            key: torch.stack([s[key][None] if bias else s[key].T for s in per_member])
+            for key in ("exp_avg", "exp_avg_sq")}}
+    return {"state": stacked, "param_groups": [{**group, "params": list(range(6))}]}
+
+
 class MbpoModel(nn.Module):
-    """Encoder (frozen stage-1 artifact), gate, ensemble, actor, twin reward and cost critics
-    (and their targets)."""
+    """Encoder (frozen stage-1 artifact), gate, ensemble, actor, the reward and cost critics
+    (and their targets).
+
+    The critics are one ensemble of four members, Q₁, Q₂ (reward) and C₁, C₂ (cost): every SAC
+    update evaluates all four on the same (z, a), so one batched product per layer replaces
+    four networks' worth of small ones, and one clip, Adam step and Polyak step cover them.
+    """
 
     def shaped_value(self, z: Tensor, action: Tensor, price_per_budget: float) -> Tensor:
-        """min(Q₁, Q₂) − αU · max(C₁, C₂): the value of r − αℓ, pessimistic in both parts."""
-        return torch.min(*self.critic(z, action)) - price_per_budget * torch.max(
-            *self.cost_critic(z, action))
+        """min(Q₁, Q₂) − αU · max(C₁, C₂): the value of r − αℓ, pessimistic in both parts; the
+        critics are constants here (gradients reach ``action`` only).
+
+        At α = 0 the cost term is 0 · max(C₁, C₂), which adds nothing to the value or to its
+        gradient, so only Q₁, Q₂ are evaluated (half the critics' work while the price is 0).
+        """
+        if price_per_budget == 0:
+            q = self.critics(z, action, frozen=True, members=2)
+            return torch.min(q[0], q[1])
+        q = self.critics(z, action, frozen=True)
+        return torch.min(q[0], q[1]) - price_per_budget * torch.max(q[2], q[3])
 
     def __init__(self, encoder: SemanticEncoder, p: MbpoParams, header: bool = False):
         super().__init__()
@@ -180,17 +234,16 @@ class MbpoModel(nn.Module):
         self.dynamics = DynamicsEnsemble(p.ensemble_size, obs_dim, e.action_dim,
                                          p.model_hidden, p.model_layers)
         self.actor = SquashedGaussianActor(obs_dim, e.action_dim, p.hidden_dim)
-        self.critic = TwinQ(obs_dim, e.action_dim, p.hidden_dim)
-        self.critic_target = TwinQ(obs_dim, e.action_dim, p.hidden_dim).requires_grad_(False)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        # the cost critic: C(z, a) = E[Σ γ^k ℓ_{t+1+k} / U], so that Q − αU·C is the shaped
+        # the cost members: C(z, a) = E[Σ γ^k ℓ_{t+1+k} / U], so that Q − αU·C is the shaped
         # value for whatever α the price is at (no critic re-learns when α moves)
-        self.cost_critic = TwinQ(obs_dim, e.action_dim, p.hidden_dim)
-        self.cost_target = TwinQ(obs_dim, e.action_dim, p.hidden_dim).requires_grad_(False)
-        self.cost_target.load_state_dict(self.cost_critic.state_dict())
+        self.critics = CriticEnsemble(4, obs_dim, e.action_dim, p.hidden_dim)
+        self.critics_target = CriticEnsemble(4, obs_dim, e.action_dim, p.hidden_dim)
+        self.critics_target.requires_grad_(False).load_state_dict(self.critics.state_dict())
         self.log_temperature = nn.Parameter(torch.tensor(float(np.log(p.initial_temperature))))
         self.register_buffer("alpha", torch.zeros((), dtype=torch.float64))
         self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
+        self.register_load_state_dict_pre_hook(
+            lambda module, state, prefix, *_: stack_old_critics(state, prefix))
 
 
 class MbpoAgent(LearnedTokenAgent):

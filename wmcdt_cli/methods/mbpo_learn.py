@@ -16,14 +16,15 @@ from ..control.sac import (
     sac_actor_loss,
     sac_critic_loss,
     soft_q_target,
-    temperature_loss,
+    temperature_grad,
 )
 from ..selection import bernoulli_log_prob, sample_selections
 from ..semantics import header_rows, nearest_codes
 from .learned import NonFiniteLoss, PriceTracker, gate_start
-from .mbpo import pooled_embedding
+from .mbpo import pooled_embedding, stack_old_critic_adam
 
 LOG_EVERY = 10  # env steps between /train records (SAC updates every step)
+SAC_FIELDS = ("z", "action", "reward", "next_bits", "next_z", "done")
 
 
 class TransitionBuffer:
@@ -45,9 +46,9 @@ class TransitionBuffer:
         self.head = int((self.head + count) % self.capacity)
         self.size = min(self.size + count, self.capacity)
 
-    def sample(self, rng: np.random.Generator, count: int) -> dict[str, Tensor]:
+    def sample(self, rng: np.random.Generator, count: int, keys=None) -> dict[str, Tensor]:
         rows = rng.integers(0, self.size, count)
-        return {k: torch.from_numpy(v[rows]) for k, v in self.data.items()}
+        return {k: torch.from_numpy(self.data[k][rows]) for k in keys or self.data}
 
     def state_dict(self) -> dict:
         return {"data": {k: v[: self.size].copy() for k, v in self.data.items()},
@@ -74,13 +75,16 @@ class MbpoLearner:
         self.imagined = TransitionBuffer(p.model_capacity, obs_dim, enc.action_dim)
         self.rng = np.random.default_rng([seed, 0x3B0])
         self.generator = torch.Generator().manual_seed(seed + 3)
-        self.critic_params = [*m.critic.parameters(), *m.cost_critic.parameters()]
+        self.critic_params = list(m.critics.parameters())
+        self.actor_params = list(m.actor.parameters())
+        self.gate_params = list(m.gate.parameters())
+        self.model_params = list(m.dynamics.parameters())
         self.optimizers = {
-            "model": adam(m.dynamics.parameters(), p.model_lr, weight_decay=1e-5),
-            "actor": adam(m.actor.parameters(), p.actor_lr),
+            "model": adam(self.model_params, p.model_lr, weight_decay=1e-5),
+            "actor": adam(self.actor_params, p.actor_lr),
             "critic": adam(self.critic_params, p.critic_lr),
             "temperature": adam([m.log_temperature], p.actor_lr),
-            "gate": adam(m.gate.parameters(), p.gate_lr)}
+            "gate": adam(self.gate_params, p.gate_lr)}
         self.price = PriceTracker(m.alpha, agent.fixed, gamma, p.price_mode, p.price_value,
                                   p.price_window)
         self.pending: dict | None = None  # slot t, waiting for z_{t+1} and ℓ_{t+1}
@@ -130,15 +134,16 @@ class MbpoLearner:
         if env_steps % self.p.model_train_every == 0 or not self.model_metrics:
             self.model_metrics = {**self._fit_model(), **self._rollout(env_steps)}
         metrics: dict[str, float] = {}
-        for _ in range(self.p.updates_per_step):
-            metrics = self._sac()
+        logged = env_steps % LOG_EVERY == 0
+        for i in range(self.p.updates_per_step):  # the record holds the last update's metrics
+            metrics = self._sac(log=logged and i == self.p.updates_per_step - 1)
             if self.updates % self.p.gate_every == 0 and self.agent.selector.learned and \
                     env_steps >= self.gate_start:
                 self.gate_metrics = self._gate()
                 self.gate_steps += 1
             self.updates += 1
         metrics["train/alpha"] = self.price.update()
-        if env_steps % LOG_EVERY:
+        if not logged:
             return None
         metrics["train/update_ms"] = 1e3 * (time.perf_counter() - start)
         if self.agent.selector.learned:  # the report flags a run whose gate never trained
@@ -147,51 +152,56 @@ class MbpoLearner:
         return {**self.model_metrics, **self.gate_metrics, **metrics}
 
     # ---- the model ----------------------------------------------------------------------------
-    def _model_data(self) -> tuple[Tensor, ...]:
+    def _model_data(self) -> tuple[Tensor, Tensor, int]:
+        """The real transitions as one (n, in + out + 1) table [z, a | Δz, r, ℓ'/U | d] (one
+        gather per gradient step instead of four), and the hold-out/train split."""
         d, n = self.real.data, self.real.size
-        z, a = torch.from_numpy(d["z"][:n]), torch.from_numpy(d["action"][:n])
-        done = torch.from_numpy(d["done"][:n])
+        z = torch.from_numpy(d["z"][:n])
         scale = float(self.agent.context.budget) or 1.0
-        target = torch.cat([torch.from_numpy(d["next_z"][:n]) - z,
-                            torch.from_numpy(d["reward"][:n])[:, None],
-                            torch.from_numpy(d["next_bits"][:n])[:, None] / scale], dim=-1)
-        return z, a, target, done
+        table = torch.cat([z, torch.from_numpy(d["action"][:n]),
+                           torch.from_numpy(d["next_z"][:n]) - z,
+                           torch.from_numpy(d["reward"][:n])[:, None],
+                           torch.from_numpy(d["next_bits"][:n])[:, None] / scale,
+                           torch.from_numpy(d["done"][:n])[:, None]], dim=-1)
+        order = torch.from_numpy(self.rng.permutation(n))
+        return table, order, min(int(self.p.holdout_fraction * n), 2000)
 
-    def _model_loss(self, z, a, target, done) -> tuple[Tensor, Tensor]:
-        """Gaussian NLL (Δz masked after termination) + termination BCE; and per-member MSE."""
+    def _model_loss(self, rows: Tensor, mse: bool = False) -> Tensor:
+        """Gaussian NLL (Δz masked after termination) + termination BCE of (E, B, ·) rows of
+        the table, their inputs standardised; with ``mse``, the per-member MSE instead."""
         dyn = self.model.dynamics
-        mean, logvar, done_logit = dyn(z, a)
+        target, done = rows[..., dyn.n_in:-1], rows[..., -1]
+        mean, logvar, done_logit = dyn.standardised(rows[..., :dyn.n_in])
         weight = torch.ones_like(target)
         weight[..., :-2] = (1.0 - done).unsqueeze(-1)
+        if mse:
+            return ((mean - target).pow(2) * weight).mean(dim=(1, 2))
         nll = (((mean - target).pow(2) * (-logvar).exp() + logvar) * weight).mean()
         bounds = 0.01 * (dyn.max_logvar.sum() - dyn.min_logvar.sum())
-        bce = F.binary_cross_entropy_with_logits(done_logit, done)
-        mse = ((mean - target).pow(2) * weight).mean(dim=(1, 2))
-        return nll + bounds + bce, mse
+        return nll + bounds + F.binary_cross_entropy_with_logits(done_logit, done)
 
     def _fit_model(self) -> dict[str, float]:
         """``model_updates`` bootstrapped steps per member; elites by held-out MSE."""
-        z, a, target, done = self._model_data()
-        dyn, p, n = self.model.dynamics, self.p, len(z)
-        order = self.rng.permutation(n)
-        hold = order[: min(int(p.holdout_fraction * n), 2000)]
-        train = order[len(hold):]
-        inputs = torch.cat([z[train], a[train]], dim=-1)
+        table, order, n_hold = self._model_data()
+        dyn, p = self.model.dynamics, self.p
+        train = order[n_hold:]
+        inputs = table[train, :dyn.n_in]
         dyn.in_mean.copy_(inputs.mean(0))
         dyn.in_std.copy_(inputs.std(0).clamp(min=1e-6))
-        members = dyn.head.weight.shape[0]
+        # standardised once per fit (the statistics are fixed until the next), not per step
+        table[:, :dyn.n_in] = (table[:, :dyn.n_in] - dyn.in_mean) / dyn.in_std
+        members, width = dyn.head.weight.shape[0], table.shape[1]
         for _ in range(p.model_updates):
-            rows = torch.from_numpy(train[self.rng.integers(0, len(train),
-                                                            (members, p.model_batch))])
-            loss, _ = self._model_loss(z[rows], a[rows], target[rows], done[rows])
-            self._step("model", loss, dyn.parameters())
+            rows = train[torch.from_numpy(self.rng.integers(0, len(train),
+                                                            members * p.model_batch))]
+            loss = self._model_loss(table.index_select(0, rows).view(members, -1, width))
+            self._step("model", loss, self.model_params)
         with torch.no_grad():
-            h = torch.from_numpy(hold).expand(members, -1)
-            _, mse = self._model_loss(z[h], a[h], target[h], done[h])
-        elites = torch.argsort(mse)[: p.elites]
-        dyn.elite_index.copy_(torch.cat([elites, torch.argsort(mse)[p.elites:]]))
-        return {"train/model_loss": loss.item(), "train/model_holdout_mse": float(mse[elites]
-                                                                                 .mean())}
+            mse = self._model_loss(table[order[:n_hold]].expand(members, -1, -1), mse=True)
+        ranked = torch.argsort(mse)
+        dyn.elite_index.copy_(ranked)
+        return {"train/model_loss": loss.item(),
+                "train/model_holdout_mse": float(mse[ranked[: p.elites]].mean())}
 
     @torch.no_grad()
     def _rollout(self, env_steps: int) -> dict[str, float]:
@@ -224,19 +234,30 @@ class MbpoLearner:
 
     # ---- SAC and the gate ---------------------------------------------------------------------
     def _batch(self) -> dict[str, Tensor]:
-        p = self.p
+        """``real_ratio`` real rows, model rows, then the counterfactual rows (``_counterfactual``),
+        each field gathered into one array, so one tensor per field and no concatenations."""
+        p, real = self.p, self.real
         n_real = p.batch_size if self.imagined.size == 0 else \
             max(1, int(round(p.real_ratio * p.batch_size)))
-        real = self.real.sample(self.rng, n_real)
-        real.pop("codes")
-        if n_real == p.batch_size:
-            return real
-        model = self.imagined.sample(self.rng, p.batch_size - n_real)
-        return {k: torch.cat([real[k], model[k]]) for k in real}
+        parts = [(real, self.rng.integers(0, real.size, n_real))]
+        if n_real < p.batch_size:
+            parts.append((self.imagined, self.rng.integers(0, self.imagined.size,
+                                                           p.batch_size - n_real)))
+        counterfactual = p.counterfactual_batch and self.agent.selector.learned
+        if counterfactual:
+            parts.append((real, self.rng.integers(0, real.size, p.counterfactual_batch)))
+        batch = {k: np.concatenate([buf.data[k][rows] for buf, rows in parts])
+                 for k in SAC_FIELDS}
+        if counterfactual:
+            codes = real.data["codes"][parts[-1][1]]
+            batch["z"][p.batch_size:, :self.pooled_dim] = self._counterfactual(codes)
+        return {k: torch.from_numpy(v) for k, v in batch.items()}
 
-    def _counterfactual(self) -> dict[str, Tensor]:
-        """Real transitions whose z_t is re-pooled from another selection of the same tokens,
-        drawn as the current gate samples (``counterfactual_batch`` of them).
+    @torch.no_grad()
+    def _counterfactual(self, codes: np.ndarray) -> np.ndarray:
+        """The image part of z for real transitions re-pooled from another selection of the same
+        tokens, drawn as the current gate samples (``counterfactual_batch`` rows; the header
+        part stays as it was).
 
         What arrives does not change the world: given (o_t, a_t), r_t and o_{t+1} are the same
         whatever was sent, so the real targets are unbiased for Q(z(b'), a_t) too. Without
@@ -244,56 +265,61 @@ class MbpoLearner:
         there (measured: the gate fell to < 1 token per slot at α = 0).
         """
         agent, enc = self.agent, self.model.encoder
-        real = self.real.sample(self.rng, self.p.counterfactual_batch)
-        with torch.no_grad():
-            full = enc.tokens(enc.codebook[real.pop("codes")])
-            probs = torch.sigmoid(self.model.gate(full)).numpy()
+        full = enc.tokens(enc.codebook[torch.from_numpy(codes)])
+        probs = torch.sigmoid(self.model.gate(full)).numpy()
         _, sent = sample_selections(probs, agent.fixed, agent.token_budget, self.rng)
-        mask = torch.from_numpy(sent.astype(np.float32))
-        real["z"] = torch.cat([pooled_embedding(full * mask.unsqueeze(-1), mask),
-                               real["z"][:, self.pooled_dim:]], dim=-1)  # the header as it was
-        return real
+        # pooling masks the tokens itself: no need to zero the unsent ones first
+        return pooled_embedding(full, torch.from_numpy(sent.astype(np.float32))).numpy()
 
-    def _sac(self) -> dict[str, float]:
-        m, b, p = self.model, self._batch(), self.p
-        if p.counterfactual_batch and self.agent.selector.learned:
-            extra = self._counterfactual()
-            b = {k: torch.cat([b[k], extra[k]]) for k in b}
+    def _sac(self, log: bool = True) -> dict[str, float]:
+        """One SAC update of the four critics (one ensemble), the actor and the temperature;
+        the metrics only where ``log`` (the updates a /train record shows)."""
+        m, b = self.model, self._batch()
         temperature = float(m.log_temperature.detach().exp())
         scale = float(self.agent.context.budget) or 1.0
         price = float(m.alpha) * scale  # α per budget-normalised bit
         with torch.no_grad():
             next_a, next_lp = m.actor(b["next_z"])
-            y_r = soft_q_target(b["reward"], b["done"], *m.critic_target(b["next_z"], next_a),
-                                next_lp, self.gamma, temperature)
-            y_c = cost_q_target(b["next_bits"] / scale, b["done"],
-                                *m.cost_target(b["next_z"], next_a), self.gamma)
-        loss_r, metrics = sac_critic_loss(*m.critic(b["z"], b["action"]), y_r)
-        loss_c, cost_metrics = sac_critic_loss(*m.cost_critic(b["z"], b["action"]), y_c)
-        self._step("critic", loss_r + loss_c, self.critic_params)
+            nq = m.critics_target(b["next_z"], next_a)  # Q̄₁, Q̄₂, C̄₁, C̄₂
+            y_r = soft_q_target(b["reward"], b["done"], nq[0], nq[1], next_lp, self.gamma,
+                                temperature)
+            y_c = cost_q_target(b["next_bits"] / scale, b["done"], nq[2], nq[3], self.gamma)
+            y = torch.stack([y_r, y_r, y_c, y_c])
+        q = m.critics(b["z"], b["action"])
+        self._step("critic", sac_critic_loss(q, y), self.critic_params)
         action, log_prob = m.actor(b["z"])
-        for critic in (m.critic, m.cost_critic):
-            critic.requires_grad_(False)
-        actor_loss, actor_metrics = sac_actor_loss(m.shaped_value(b["z"], action, price),
-                                                   log_prob, temperature)
-        for critic in (m.critic, m.cost_critic):
-            critic.requires_grad_(True)
-        self._step("actor", actor_loss, m.actor.parameters())
-        t_loss, t_metrics = temperature_loss(m.log_temperature, log_prob, self.target_entropy)
-        self._step("temperature", t_loss, None)
-        polyak(m.critic_target, m.critic, p.tau)
-        polyak(m.cost_target, m.cost_critic, p.tau)
-        return {**metrics, **actor_metrics, **t_metrics,
-                "train/cost_q_loss": cost_metrics["train/q_loss"],
-                "train/cost_q_mean": cost_metrics["train/q_mean"],
-                "train/shaped_reward": (b["reward"] - float(m.alpha) * b["next_bits"]).mean()
-                .item()}
+        actor_loss = sac_actor_loss(m.shaped_value(b["z"], action, price), log_prob,
+                                    temperature)
+        self._step("actor", actor_loss, self.actor_params)
+        self._temperature_step(log_prob)
+        polyak(m.critics_target, m.critics, self.p.tau)
+        if not log:
+            return {}
+        with torch.no_grad():
+            mse = (q.detach() - y).pow(2).mean(-1)
+            return {"train/q_loss": float(0.5 * (mse[0] + mse[1])),
+                    "train/q_mean": float(q[0].mean()),
+                    "train/actor_loss": float(actor_loss), "train/entropy": -float(log_prob
+                                                                                  .mean()),
+                    "train/temperature": temperature,
+                    "train/cost_q_loss": float(0.5 * (mse[2] + mse[3])),
+                    "train/cost_q_mean": float(q[2].mean()),
+                    "train/shaped_reward": float((b["reward"] - float(m.alpha) * b["next_bits"])
+                                                 .mean())}
+
+    def _temperature_step(self, log_prob: Tensor) -> None:
+        """Adam on log τ with the loss's closed-form gradient (no graph, no backward pass)."""
+        grad = temperature_grad(log_prob, self.target_entropy)
+        if not torch.isfinite(grad):
+            raise NonFiniteLoss(f"the mbpo temperature gradient is {float(grad)}")
+        self.model.log_temperature.grad = grad
+        self.optimizers["temperature"].step()
 
     def _gate(self) -> dict[str, float]:
         """Score-function step on E_b[V(z(b)) − α ℓ(b)] with a leave-one-out baseline."""
         m, p, agent = self.model, self.p, self.agent
         enc = m.encoder
-        real = self.real.sample(self.rng, p.gate_batch)
+        real = self.real.sample(self.rng, p.gate_batch, ("codes", "z"))
         codes, header = real["codes"], real["z"][:, self.pooled_dim:]
         with torch.no_grad():
             full = enc.tokens(enc.codebook[codes])  # (B, N, D)
@@ -304,7 +330,7 @@ class MbpoLearner:
         sampled, mask = (torch.from_numpy(x.astype(np.float32)) for x in draws)
         rep = full.repeat_interleave(p.gate_samples, dim=0)
         with torch.no_grad():
-            z = torch.cat([pooled_embedding(rep * mask.unsqueeze(-1), mask),
+            z = torch.cat([pooled_embedding(rep, mask),  # it masks the tokens itself
                            header.repeat_interleave(p.gate_samples, dim=0)], dim=-1)
             a, lp = m.actor(z)
             scale = float(agent.context.budget) or 1.0
@@ -314,19 +340,19 @@ class MbpoLearner:
             baseline = (v.sum(1, keepdim=True) - v) / (p.gate_samples - 1)
         log_prob = bernoulli_log_prob(logits.repeat_interleave(p.gate_samples, dim=0), sampled)
         loss = -(log_prob.reshape(-1, p.gate_samples) * (v - baseline)).mean()
-        self._step("gate", loss, m.gate.parameters())
+        self._step("gate", loss, self.gate_params)
         return {"selector/pg_loss": loss.item(), "selector/sent_tokens": float(mask.sum(1).mean()),
                 "selector/mean_p": float(probs.mean())}
 
-    def _step(self, name: str, loss: Tensor, params) -> None:
+    def _step(self, name: str, loss: Tensor, params: list) -> None:
+        """Backward, clip and step; ``params`` are all of the optimiser's."""
         if not torch.isfinite(loss):
             raise NonFiniteLoss(f"the mbpo {name} loss is {float(loss.detach())}")
-        opt = self.optimizers[name]
-        opt.zero_grad(set_to_none=True)
+        for param in params:  # zero_grad(set_to_none=True), without its per-call overhead
+            param.grad = None
         loss.backward()
-        if params is not None:
-            nn.utils.clip_grad_norm_(params, self.p.grad_clip)
-        opt.step()
+        nn.utils.clip_grad_norm_(params, self.p.grad_clip)
+        self.optimizers[name].step()
 
     # ---- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -340,7 +366,8 @@ class MbpoLearner:
 
     def load_state_dict(self, state: dict) -> None:
         for key, opt in self.optimizers.items():
-            opt.load_state_dict(state["optimizers"][key])
+            saved = state["optimizers"][key]
+            opt.load_state_dict(stack_old_critic_adam(saved) if key == "critic" else saved)
         self.real.load_state_dict(state["real"])
         self.imagined.load_state_dict(state["imagined"])
         self.rng.bit_generator.state = state["rng"]
