@@ -18,6 +18,9 @@ episodes (the replay's last fifth, in arrival order):
 - ``collision AUC k=0`` and ``k=4``: rank AUC of −r̂ for "this slot is a collision" against
   every other held-out slot, from the twin's filtered state at the slot (k = 0) and from 4
   prior steps after the state filtered 4 slots earlier (k = 4);
+- ``event head AUC k=0`` and ``k=4``: the same ranking by the event head's calibrated
+  P(collision | s) (``event_head=true`` only). The reward head's r̂ mixes the progress reward
+  with the crash risk, so a twin that knows the risk can still rank crashes below chance by r̂;
 - ``code accuracy k=1`` and ``k=4``: the fraction of a slot's image codes that the decoder
   gets right from k prior steps after the state filtered k slots earlier
   (``TwinParams.decoder``: the most probable code, or the entry nearest the regressed vector).
@@ -128,7 +131,8 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
     twin's features filtered at t − 4 and imagined from there to t (for the state probes)."""
     last = np.arange(start + LENGTH - 1, end)
     last = last[~data["first"][last]]
-    out = {key: [] for key in ("r_hat", "ahead", "hits_1", "hits_4", "filtered_4", "imagined_4")}
+    out = {key: [] for key in ("r_hat", "ahead", "hits_1", "hits_4", "filtered_4", "imagined_4",
+                               "p_crash", "p_crash_ahead")}
     for chunk in np.array_split(last, max(1, len(last) // 256)):
         rows = chunk[:, None] + np.arange(-LENGTH + 1, 1)
         batch = window(data, tokens, rows, data["received"][rows] if masks is None else
@@ -136,6 +140,7 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
         states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
                              batch["first"], with_prior=False)
         out["r_hat"].append(twin.reward(states[-1].features()))
+        out["p_crash"].append(crash_probability(twin, states[-1].features()))
         for k in (1, 4):  # filtered to t − k, k prior steps on: slot t
             state = TwinState(states[-1 - k].h, states[-1 - k].u)
             for j in range(k, 0, -1):
@@ -143,6 +148,7 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
             predicted = twin.predicted_codes(state.features(), *data["dictionary"])
             out[f"hits_{k}"].append((predicted == batch["codes"][:, -1]).float().mean(-1))
         out["ahead"].append(twin.reward(state.features()))
+        out["p_crash_ahead"].append(crash_probability(twin, state.features()))
         out["filtered_4"].append(states[-5].features())
         out["imagined_4"].append(state.features())
     arrays = {key: torch.cat(v).numpy() for key, v in out.items()}
@@ -159,6 +165,13 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
         (data["received"] if masks is None else masks)[last - 4], dtype=tokens.dtype)[..., None]
     arrays["tokens_4"] = np.concatenate([arrays["blind_4"], sent.flatten(1).numpy()], 1)
     return arrays
+
+
+def crash_probability(twin: RSSM, features: torch.Tensor) -> torch.Tensor:
+    """The event head's calibrated P(collision | s), or NaN for a twin without one."""
+    if twin.event_head is None:
+        return torch.full(features.shape[:-1], float("nan"))
+    return twin.event_head.probabilities(features)[..., 1]
 
 
 def state_probe(train: dict, test: dict, key: str, seed: int) -> float:
@@ -185,6 +198,10 @@ def score(test: dict, train: dict | None = None, seed: int = 0) -> dict:
            "collision AUC k=0": rank_auc(-r_hat, crash),
            "collision AUC k=4": rank_auc(-test["ahead"][inside], crash[inside]),
            "code accuracy k=1": float(test["hits_1"].mean()),
+           "event head AUC k=0": rank_auc(test["p_crash"], crash)
+           if np.isfinite(test["p_crash"]).all() else None,
+           "event head AUC k=4": rank_auc(test["p_crash_ahead"][inside], crash[inside])
+           if np.isfinite(test["p_crash_ahead"]).all() else None,
            "code accuracy k=4": float(test["hits_4"][inside].mean())}
     if train is not None:
         for key in ("blind_4", "tokens_4", "filtered_4", "imagined_4"):
