@@ -229,8 +229,10 @@ def test_per_lane_noise_is_the_agents_own_sampling_and_shared_by_equal_seeds():
     gens = [torch.Generator().manual_seed(s) for s in (42, 7, 42)]
     _, actions = act_with_noise(agent, [state] * 3, [obs] * 3, [info] * 3, [reception] * 3, gens)
     np.testing.assert_allclose(actions[0], own, atol=1e-6)
-    np.testing.assert_array_equal(actions[0], actions[2])
-    assert not np.allclose(actions[0], actions[1])
+    # equal seeds, equal noise: equal up to the rounding of a batched product, which may
+    # differ from row to row of one batch on some CPUs (seen on AMD EPYC at 6e-8)
+    np.testing.assert_allclose(actions[0], actions[2], rtol=0, atol=1e-6)
+    assert not np.allclose(actions[0], actions[1], atol=1e-3)
 
 
 def test_identical_arms_have_zero_gain_under_every_random_future():
@@ -246,9 +248,11 @@ def test_identical_arms_have_zero_gain_under_every_random_future():
     returns, outcomes = fork_rollouts(env, agent, state, obs, info, lanes, packet.codes,
                                       horizon=12, gamma=0.99, replicates=3, seed=5, pool=pool,
                                       policy="stochastic")
-    np.testing.assert_array_equal(returns[:, 0], returns[:, 1])
+    # equal up to a batched product's row-to-row rounding (1e-6 over 12 slots on AMD EPYC);
+    # a different random number would differ by far more (the replicates below)
+    np.testing.assert_allclose(returns[:, 0], returns[:, 1], rtol=0, atol=1e-4)
     np.testing.assert_array_equal(outcomes[:, 0], outcomes[:, 1])
-    assert len(set(returns[:, 0].tolist())) > 1  # the replicates are different futures
+    assert np.ptp(returns[:, 0]) > 0.1  # the replicates are different futures
 
 
 # ---- the civ keys -------------------------------------------------------------------------------
