@@ -110,8 +110,7 @@ def twin_loss(twin: RSSM, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, f
     decoder = twin.decoder_loss(feats, batch["full"], batch.get("codes"))  # fp32 terms
     valid = 1.0 - batch["first"].float()  # no r_{t−1} at an episode's first slot
     plain, events = _event_term(twin, feats, batch["reward_in"], valid)
-    reward = (twin.reward_loss(feats, batch["reward_in"]) * plain).sum() / \
-        plain.sum().clamp(min=1.0)
+    reward = _reward_term(twin, feats, batch["reward_in"], plain)
     cont = F.binary_cross_entropy_with_logits(twin.continue_logit(feats).float(), batch["cont"])
     loss = p.decoder_weight * decoder + p.reward_weight * reward + p.continue_weight * cont
     metrics = {"twin/decoder": decoder.item(), "twin/reward": reward.item(),
@@ -141,25 +140,30 @@ def overshoot_loss(twin: RSSM, states: list[TwinState], batch: dict[str, Tensor]
     mean over j (PlaNet's latent overshooting). Imagination scores the actor's rollouts with
     the heads on prior states, which the posterior-only loss never fits; a state whose window
     crosses an episode start is left out. Gradients reach the dynamics and the start states."""
-    length = len(states)
-    h = torch.stack([s.h for s in states], 1)
-    u = torch.stack([s.u for s in states], 1)
+    b, length = batch["first"].shape
+    state = TwinState(torch.stack([s.h for s in states], 1), torch.stack([s.u for s in states], 1))
     starts = batch["first"].to(torch.int64).cumsum(1)
-    total, terms = h.new_zeros(()), 0
-    for j in range(1, min(horizon, length - 1) + 1):
-        state = TwinState(h[:, :length - j].flatten(0, 1), u[:, :length - j].flatten(0, 1))
-        for i in range(1, j + 1):  # a_{t+i−1} is prev_action[:, t + i]
-            action = batch["prev_action"][:, i:length - j + i].flatten(0, 1)
-            state = twin.imagine_step(state, action)
-        feats = state.features().unflatten(0, (h.shape[0], length - j))
+    total, terms = state.h.new_zeros(()), 0
+    for j in range(1, min(horizon, length - 1) + 1):  # one chain: step j serves horizon j
+        n = length - j  # starts t = 0..n−1 have a slot t + j
+        flat = TwinState(state.h[:, :n].flatten(0, 1), state.u[:, :n].flatten(0, 1))
+        action = batch["prev_action"][:, j:].flatten(0, 1)  # a_{t+j−1} is prev_action[:, t + j]
+        step = twin.imagine_step(flat, action)
+        state = TwinState(step.h.unflatten(0, (b, n)), step.u.unflatten(0, (b, n)))
+        feats = state.features()
         inside = (starts[:, j:] == starts[:, :-j]).to(feats.dtype)
         plain, events = _event_term(twin, feats, batch["reward_in"][:, j:], inside,
                                     track=False)
-        reward = (twin.reward_loss(feats, batch["reward_in"][:, j:]) * plain).sum() / \
-            plain.sum().clamp(min=1.0)
-        total = total + reward + (0.0 if events is None else twin.params.event_weight * events)
+        total = total + _reward_term(twin, feats, batch["reward_in"][:, j:], plain)
+        if events is not None:
+            total = total + twin.params.event_weight * events
         terms += 1
     return total / max(terms, 1)
+
+
+def _reward_term(twin: RSSM, feats: Tensor, reward: Tensor, weight: Tensor) -> Tensor:
+    """The reward head's loss, averaged over the slots ``weight`` keeps."""
+    return (twin.reward_loss(feats, reward) * weight).sum() / weight.sum().clamp(min=1.0)
 
 
 def _event_term(twin: RSSM, feats: Tensor, reward: Tensor, valid: Tensor, track: bool = True):
