@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..semantics.quantizer import nearest_codes
 from .events import CLASSES, EventHead
 from .params import TwinParams
 from .twohot import symlog_bins, two_hot_loss, two_hot_mean
@@ -208,8 +209,7 @@ class RSSM(nn.Module):
         if self.codebook_size:
             return self.code_logits(features).argmax(-1)
         content = self.decode(features)[..., :positions.shape[0], :] - positions
-        distance = torch.cdist(content.flatten(0, -2).float(), codebook.float())
-        return distance.min(-1).indices.reshape(content.shape[:-1])
+        return nearest_codes(content.float(), codebook.float())
 
     def reward(self, features: Tensor) -> Tensor:
         """r̂: the head's scalar, or the two-hot head's expectation; with the event head, its
