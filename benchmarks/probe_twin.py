@@ -129,14 +129,14 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
     """Every slot t ≥ start + L − 1 of [start, end) as the last slot of its own window of L:
     r̂ filtered (k = 0) and 4 prior steps ahead, the code hits k = 1 and 4 slots ahead, and the
     twin's features filtered at t − 4 and imagined from there to t (for the state probes)."""
+    masks = data["received"] if masks is None else masks
     last = np.arange(start + LENGTH - 1, end)
     last = last[~data["first"][last]]
     out = {key: [] for key in ("r_hat", "ahead", "hits_1", "hits_4", "filtered_4", "imagined_4",
                                "p_crash", "p_crash_ahead")}
     for chunk in np.array_split(last, max(1, len(last) // 256)):
         rows = chunk[:, None] + np.arange(-LENGTH + 1, 1)
-        batch = window(data, tokens, rows, data["received"][rows] if masks is None else
-                       masks[rows])
+        batch = window(data, tokens, rows, masks[rows])
         states, *_ = observe(twin, batch["tokens"], batch["received"], batch["prev_action"],
                              batch["first"], with_prior=False)
         out["r_hat"].append(twin.reward(states[-1].features()))
@@ -161,8 +161,8 @@ def collect(twin: RSSM, data, tokens, start: int, end: int, masks=None) -> dict:
     steps = last[:, None] + np.arange(-4, 0)
     arrays["blind_4"] = np.concatenate([data["proprio"][last - 4],
                                         data["action"][steps].reshape(len(last), -1)], 1)
-    sent = tokens[torch.as_tensor(last - 4)] * torch.as_tensor(
-        (data["received"] if masks is None else masks)[last - 4], dtype=tokens.dtype)[..., None]
+    sent = tokens[torch.as_tensor(last - 4)] * torch.as_tensor(masks[last - 4],
+                                                               dtype=tokens.dtype)[..., None]
     arrays["tokens_4"] = np.concatenate([arrays["blind_4"], sent.flatten(1).numpy()], 1)
     return arrays
 
