@@ -245,9 +245,15 @@ def test_each_baseline_trains_and_acts_on_the_header(method, runner, runs_root):
 
 @pytest.mark.parametrize("method", list(TINY))
 def test_each_baseline_trains_deterministically(method, runner, tmp_path, monkeypatch):
+    # Run a builds its stage-1 encoder in the training process, run b loads the one that
+    # `pretrain-encoder` built before: the same artifact, so the same logs (an in-process
+    # encoder once carried its last stage-1 gradients into PPO's gradient clip).
     outputs = []
     for name in ("a", "b"):
         monkeypatch.setenv("WMCDT_RUNS_ROOT", str(tmp_path / name))
+        if name == "b":
+            built = runner.invoke(app, ["pretrain-encoder", *settings(method)])
+            assert built.exit_code == 0, built.output
         result = runner.invoke(app, ["train", *settings(method), "train.env_steps=150",
                                      "train.checkpoint_every=1000"])
         assert result.exit_code == 0, result.output

@@ -29,7 +29,10 @@ RUNS = {
     # tokens and the UAV timed out (docs/results.md, section 3). The gate's estimator is the
     # one of ac and ppo, whose rows train it from the start.
     "ac_rrl": (20_000, 0.8, ["method.gate_start_steps=20000"]),
-    "ppo": (20_000, 0.8, []),
+    # PPO's bound is for rollouts of 512 slots (38 updates in 20k env steps; the default 1024
+    # gives 19): at 1024, 8 of 9 seeds had 90-100 % success and seed 0 0 %, circling slowly
+    # towards the goal; at 512, seeds 0-8 all had 90-100 % (docs/results.md, section 3)
+    "ppo": (20_000, 0.8, ["method.rollout_steps=512"]),
     # MBPO's bound is for its controller, its gate not yet trained (it sends its initial ~12
     # tokens): with the gate training from 4k env steps, the same run had 100 % success at
     # 6k and 8k env steps and 0 % at 9k and 10k (docs/results.md, section 3)

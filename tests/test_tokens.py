@@ -43,6 +43,8 @@ def test_encoder_artifact_is_found_again_and_rebuilt_for_another_config(tmp_path
     other = pretrained_encoder(WORLD, encoder, pretrain, 1, 0.99, tmp_path)
     assert first.built and not again.built and other.built
     assert again.directory == first.directory != other.directory
+    # built or loaded, stage 2 gets the same encoder state: no gradients left from stage 1
+    assert all(q.grad is None for q in first.model.parameters())
     for name, tensor in first.model.state_dict().items():
         assert torch.equal(tensor, again.model.state_dict()[name])
     lengths = first.code_lengths

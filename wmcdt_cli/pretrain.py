@@ -105,6 +105,9 @@ def _build(directory: Path, identity: dict, world_cfg: dict, encoder_cfg: dict,
             counting_updates(advance):
         history = train_encoder(model, train, settings.steps, settings.batch_size, settings.lr,
                                 seed)
+    # The last update's gradients would otherwise ride along into stage 2, where a loaded
+    # artifact has none: the in-process and the loaded encoder must be the same object state.
+    model.zero_grad(set_to_none=True)
     model.eval()
     evaluation = evaluate_encoder(model, held_out)
     lengths = entropy_code_lengths(_code_counts(model, train, params.codebook_size))

@@ -69,8 +69,8 @@ class OnPolicyLearner:
         self.gamma, self.total_steps = gamma, total_steps
         # The per-parameter Adam, not fused: AC-RRL's seed-0 easy-world run fell to 55 % with
         # the fused one (100 % with this); these learners are acting-bound, so it saves little.
-        self.optimizer = torch.optim.Adam(
-            [q for q in self.model.parameters() if q.requires_grad], lr=self.p.lr, eps=1e-5)
+        self.trainable = [q for q in self.model.parameters() if q.requires_grad]
+        self.optimizer = torch.optim.Adam(self.trainable, lr=self.p.lr, eps=1e-5)
         self.price = PriceTracker(self.model.alpha, agent.fixed, gamma, self.p.price_mode,
                                   self.p.price_value, self.p.price_window)
         self.scaler = RewardScaler(gamma, self.p.clip_rewards, self.p.normalize_rewards)
@@ -271,7 +271,8 @@ class OnPolicyLearner:
             raise NonFiniteLoss(f"the {self.agent.name} loss is {float(loss.detach())}")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(self.model.parameters(), self.p.max_grad_norm)
+        # Over the optimiser's parameters only: a frozen encoder's stale .grad must not count
+        nn.utils.clip_grad_norm_(self.trainable, self.p.max_grad_norm)
         self.optimizer.step()
 
     # ---- checkpoints --------------------------------------------------------------------------
