@@ -22,6 +22,7 @@ from wmcdt_cli.analysis.civ_stats import (
     spearman_brown,
     spearman_difference_ci,
     split_half,
+    within_slot_spearman,
 )
 from wmcdt_cli.channel import make_channel
 from wmcdt_cli.civ_corr import CivCorrParams
@@ -87,6 +88,30 @@ def test_paired_spearman_difference_excludes_zero_for_a_better_metric():
     assert 0.0 < low <= point <= high
     point, low, high = spearman_difference_ci(good, good, gain, reps=100)
     assert point == low == high == 0.0
+
+
+def test_within_slot_spearman_ranks_tokens_of_a_slot_not_slots():
+    # within each of 10 slots the metric orders the tokens as the gain does, but the slots
+    # with the larger gains get the smaller metric: pooled ρ < 0, within-slot ρ = 1
+    slot = np.repeat(np.arange(10), 5)
+    rank = np.tile(np.arange(5.0), 10)
+    gain, metric = 10.0 * slot + rank, -10.0 * slot + rank
+    assert civ_table(pl.DataFrame({"sample": slot, "true_gain": gain, "civ": metric}),
+                     reps=50).row(0, named=True)["spearman"] < 0
+    assert within_slot_spearman(metric, gain, slot, reps=100) == (1.0, 1.0, 1.0)
+    point, low, high = within_slot_spearman(-metric, gain, slot, reps=100)
+    assert point == low == high == -1.0
+    constant = within_slot_spearman(np.zeros(50), gain, slot, reps=10)
+    assert all(math.isnan(x) for x in constant)  # a constant metric ranks nothing
+
+
+def test_slots_of_two_logs_with_the_same_sample_index_stay_apart():
+    # sample 0 of log a ranks its tokens right, sample 0 of log b backwards: two slots
+    # (ρ = 1 and −1, mean 0), not one slot of six tokens (ρ ≈ 0.83)
+    pairs = pl.DataFrame({"file": ["a"] * 3 + ["b"] * 3, "sample": [0] * 6,
+                          "true_gain": [0.0, 1.0, 2.0, 10.0, 11.0, 12.0],
+                          "civ": [0.0, 1.0, 2.0, 12.0, 11.0, 10.0]})
+    assert civ_table(pairs, reps=50).row(0, named=True)["within_slot"] == pytest.approx(0.0)
 
 
 def test_outcome_flips_count_replicates_that_end_differently():

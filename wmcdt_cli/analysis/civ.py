@@ -8,7 +8,9 @@ with the per-replicate ``gains_<protocol>``; a log from before the protocols has
 τ_b against the true gain with pair-bootstrap 95 % intervals, the Spearman difference CIV̂ −
 metric with a paired bootstrap interval (resampling whole slots), the attenuation ceiling
 √(ρ_true · ρ_metric), and the least-squares line. The reliability table gives, per protocol,
-the split-half reliabilities, the placebo's calibration and the outcome flips.
+the split-half reliabilities, the placebo's calibration and the outcome flips. The
+within-slot ρ (mean over slots of the rank correlation among one slot's tokens, bootstrap
+over slots) is what a selector needs: it ranks the tokens of a slot against each other.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from wmcdt_cli.analysis.civ_stats import (
     placebo_calibration,
     spearman_difference_ci,
     split_half,
+    within_slot_spearman,
 )
 from wmcdt_cli.analysis.episodes import load_logs
 from wmcdt_cli.analysis.plots import pyplot, save
@@ -85,7 +88,7 @@ def civ_table(pairs: pl.DataFrame, reps: int = 2000, level: float = 0.95,
               seed: int = 0) -> pl.DataFrame:
     """One row per (protocol, metric): correlations with intervals, the Spearman difference
     CIV̂ − metric, the reliabilities and their ceiling, and the fitted line."""
-    clusters = pairs["sample"].to_numpy() if "sample" in pairs.columns else None
+    clusters = _slots(pairs)
     rows = []
     for protocol in protocols(pairs):
         gain, rho_true = _gain(pairs, protocol), reliability(pairs, protocol)
@@ -101,12 +104,28 @@ def civ_table(pairs: pl.DataFrame, reps: int = 2000, level: float = 0.95,
                                        level, seed)
             row.update(dict(zip(("civ_minus", "civ_minus_low", "civ_minus_high"), diff,
                                 strict=True)))
+            within = (math.nan,) * 3 if clusters is None else \
+                within_slot_spearman(values, gain, clusters, reps, level, seed)
+            row.update(dict(zip(("within_slot", "within_slot_low", "within_slot_high"), within,
+                                strict=True)))
             rho_metric = reliability(pairs, metric)
             row.update({"reliability_true": rho_true, "reliability_metric": rho_metric,
                         "ceiling": attenuation_ceiling(rho_true, rho_metric)})
             row["slope"], row["intercept"] = fit_line(gain, values)
             rows.append(row)
     return pl.DataFrame(rows)
+
+
+def _slots(pairs: pl.DataFrame) -> np.ndarray | None:
+    """The measured slot of each pair: its ``sample`` index within its log file (the indices
+    restart in every file, so the logs of two seeds never share a slot)."""
+    if "sample" not in pairs.columns:
+        return None
+    sample = pairs["sample"].cast(pl.Int64).to_numpy()
+    if "file" not in pairs.columns:
+        return sample
+    _, file_index = np.unique(pairs["file"].to_numpy(), return_inverse=True)
+    return file_index * (int(sample.max()) + 1) + sample
 
 
 def reliability_table(pairs: pl.DataFrame) -> pl.DataFrame:
@@ -150,19 +169,23 @@ def _number(value: float, digits: int = 3) -> str:
 
 CEILING_NOTE = ("ceiling = √(ρ_true · ρ_metric), the largest correlation the two measurements' "
                 "split-half reliabilities (Spearman-Brown corrected) allow; CIV̂ − metric: the "
-                "Spearman difference, paired bootstrap over measured slots.")
+                "Spearman difference, paired bootstrap over measured slots; within-slot ρ: the "
+                "mean over slots of the Spearman ρ among one slot's tokens, bootstrap over "
+                "slots.")
 
 
 def civ_text(table: pl.DataFrame) -> TextTable:
     rows = [[r["protocol"], LABELS[r["metric"]], str(r["pairs"]), _cell(r, "pearson"),
              _cell(r, "spearman"), _cell(r, "kendall"), _cell(r, "civ_minus"),
-             _number(r["ceiling"]), f"{r['slope']:.3g}", f"{r['intercept']:.3g}"]
+             _cell(r, "within_slot"), _number(r["ceiling"]), f"{r['slope']:.3g}",
+             f"{r['intercept']:.3g}"]
             for r in table.iter_rows(named=True)]
     return TextTable(headers=["true gain", "metric", "pairs", "Pearson r [95 % CI]",
                               "Spearman ρ [95 % CI]", "Kendall τ [95 % CI]",
-                              "CIV̂ − metric, Spearman [95 % CI]", "ceiling", "slope",
-                              "intercept"],
-                     right=[False, False, True, False, False, False, False, True, True, True],
+                              "CIV̂ − metric, Spearman [95 % CI]",
+                              "within-slot ρ [95 % CI]", "ceiling", "slope", "intercept"],
+                     right=[False, False, True, False, False, False, False, False, True, True,
+                            True],
                      rows=rows, note=CEILING_NOTE)
 
 

@@ -1,5 +1,6 @@
 """Reliability statistics of the CIV measurement: split-half reliability, the attenuation
-ceiling, the placebo calibration and the paired bootstrap of two rank correlations.
+ceiling, the placebo calibration, the paired bootstrap of two rank correlations and the
+within-slot rank correlation.
 
 Pure functions of arrays; ``analysis.civ`` feeds them the ``/civ`` records.
 """
@@ -105,3 +106,35 @@ def spearman_difference_ci(a: np.ndarray, b: np.ndarray, gain: np.ndarray,
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(stats, [tail, 1.0 - tail])
     return point, float(low), float(high)
+
+
+def within_slot_spearman(values: np.ndarray, gain: np.ndarray, clusters: np.ndarray,
+                         reps: int = 2000, level: float = 0.95,
+                         seed: int = 0) -> tuple[float, float, float]:
+    """(point, low, high): the mean over measured slots of the Spearman ρ between a metric and
+    the true gain among that slot's tokens, with a percentile bootstrap over slots.
+
+    A selector ranks the tokens of one slot against each other, so this is the correlation
+    selection needs; the pooled ρ also rewards a metric for telling slots apart (a slot whose
+    every token matters more). Slots with fewer than three finite pairs, or a constant metric
+    or gain, have no ρ and are left out.
+    """
+    v, g = np.asarray(values, np.float64), np.asarray(gain, np.float64)
+    ok = np.isfinite(v) & np.isfinite(g)
+    groups = np.asarray(clusters)[ok]
+    v, g = v[ok], g[ok]
+    rhos = []
+    for name in np.unique(groups):
+        rows = groups == name
+        if rows.sum() >= 3 and np.ptp(v[rows]) > 0 and np.ptp(g[rows]) > 0:
+            rhos.append(spearman(v[rows], g[rows]))
+    rhos = np.asarray(rhos, np.float64)
+    if rhos.size == 0:
+        return math.nan, math.nan, math.nan
+    if rhos.size == 1:
+        return float(rhos[0]), math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    means = rhos[rng.integers(0, rhos.size, (reps, rhos.size))].mean(1)
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return float(rhos.mean()), float(low), float(high)
