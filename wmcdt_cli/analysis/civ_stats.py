@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .robust import pearson, spearman
+from .robust import pearson, spearman, stratified_bootstrap_ci
 
 
 def spearman_brown(r_half: float) -> float:
@@ -121,20 +121,10 @@ def within_slot_spearman(values: np.ndarray, gain: np.ndarray, clusters: np.ndar
     """
     v, g = np.asarray(values, np.float64), np.asarray(gain, np.float64)
     ok = np.isfinite(v) & np.isfinite(g)
-    groups = np.asarray(clusters)[ok]
-    v, g = v[ok], g[ok]
-    rhos = []
-    for name in np.unique(groups):
-        rows = groups == name
-        if rows.sum() >= 3 and np.ptp(v[rows]) > 0 and np.ptp(g[rows]) > 0:
-            rhos.append(spearman(v[rows], g[rows]))
-    rhos = np.asarray(rhos, np.float64)
-    if rhos.size == 0:
-        return math.nan, math.nan, math.nan
-    if rhos.size == 1:
-        return float(rhos[0]), math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    means = rhos[rng.integers(0, rhos.size, (reps, rhos.size))].mean(1)
-    tail = (1.0 - level) / 2.0
-    low, high = np.quantile(means, [tail, 1.0 - tail])
-    return float(rhos.mean()), float(low), float(high)
+    groups, v, g = np.asarray(clusters)[ok], v[ok], g[ok]
+    rhos = np.array([spearman(v[rows], g[rows]) for rows in
+                     (groups == name for name in np.unique(groups)) if rows.sum() >= 3])
+    rhos = rhos[np.isfinite(rhos)]  # spearman is NaN where the metric or the gain is constant
+    if rhos.size < 2:  # one slot has a ρ but no spread to bootstrap
+        return (float(rhos[0]) if rhos.size else math.nan), math.nan, math.nan
+    return stratified_bootstrap_ci([rhos], np.mean, reps, level, seed)
