@@ -191,15 +191,17 @@ def test_bad_wind_values_are_one_line_errors(runner, runs_root):
 
 # ---- the rollouts -------------------------------------------------------------------------------
 class Recording(UAVWorldEnv):
-    """Records the slot of every uplink and every action flown."""
+    """Records the slot of every uplink, what arrived and every action flown."""
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
-        self.sent, self.flown = [], []
+        self.sent, self.flown, self.received = [], [], []
 
     def transmit(self, mask, codes, bits):
         self.sent.append((self._slot, int(np.sum(mask))))
-        return super().transmit(mask, codes, bits)
+        reception = super().transmit(mask, codes, bits)
+        self.received.append(np.asarray(reception.received).copy())
+        return reception
 
     def step(self, action):
         self.flown.append(np.asarray(action, np.float64))
@@ -241,6 +243,35 @@ def test_the_placebo_nudge_has_the_norm_of_the_token_removals_action_change():
     np.testing.assert_allclose(env.flown[0], [0.82, 0.24, 0.0], atol=1e-6)
     assert np.linalg.norm(env.flown[0] - [1.0, 0.0, 0.0]) == pytest.approx(0.3, abs=1e-6)
     np.testing.assert_array_equal(env.flown[1], [1.0, 0.0, 0.0])  # only slot t is nudged
+
+
+def test_a_tokens_placebo_nudges_only_where_the_channel_delivers_that_token():
+    """Where token n is erased, removing it changes nothing; its placebo must not nudge then."""
+    params = world_params_from_dict({"n_obstacles": 0, "goal_distance_m": 60.0})
+    channel = make_channel({"name": "fixed_per", "per": 0.5, "loss": "token"}, params)
+    env, agent = Recording(params, channel=channel), KnownAgent()
+    obs, info = env.reset(seed=2)
+    snap, (_, packet) = env.snapshot(), agent.packet({}, obs)
+    nudge = np.array([-0.18, 0.24, 0.0])
+
+    def first_action(lane: Lane, seed: int) -> tuple[np.ndarray, bool]:
+        env.restore(snap)
+        env.reseed_channel(seed)
+        env.flown.clear(), env.received.clear()
+        lane_rollouts([env], agent, {}, obs, info, [lane], packet.codes, np.full(32, 8),
+                      horizon=1, gamma=0.9)
+        return env.flown[0], bool(env.received[0][0])
+
+    delivered = []
+    for seed in range(12):
+        plain, arrived = first_action(Lane(packet.mask), seed)
+        gated, arrived_too = first_action(Lane(packet.mask, nudge=nudge, nudge_token=0), seed)
+        ungated, _ = first_action(Lane(packet.mask, nudge=nudge), seed)
+        assert arrived == arrived_too  # one channel seed, one future
+        assert np.allclose(gated, plain) != arrived
+        assert not np.allclose(ungated, plain)
+        delivered.append(arrived)
+    assert 0 < sum(delivered) < len(delivered)  # both cases were seen
 
 
 def test_per_lane_noise_is_the_agents_own_sampling_and_shared_by_equal_seeds():

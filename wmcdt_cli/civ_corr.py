@@ -262,7 +262,8 @@ class _Sampler:
             lanes.append(Lane(mask, hold))
             lanes += [Lane(np.where(np.arange(len(mask)) == n, 0, mask), hold) for n in members]
             if p.placebo:
-                lanes += [Lane(mask, hold, nudge) for nudge in nudges]
+                lanes += [Lane(mask, hold, nudge, int(n)) for n, nudge in zip(members, nudges,
+                                                                            strict=True)]
         returns, outcomes = fork_rollouts(self.env, self.agent, state, obs, info, lanes,
                                           packet.codes, p.horizon_slots, self.gamma,
                                           p.replicates, int(self.rng.integers(2**31)),

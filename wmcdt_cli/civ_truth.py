@@ -31,11 +31,22 @@ NEITHER, SUCCESS, COLLISION = 0, 1, 2  # how a lane ends within the horizon
 @dataclass(frozen=True)
 class Lane:
     """One rollout's intervention: slot t sends ``mask``; the ``withhold_slots`` slots after t
-    send no packet; ``nudge`` (3,) is added to slot t's action (then clipped to [-1, 1])."""
+    send no packet; ``nudge`` (3,) is added to slot t's action (then clipped to [-1, 1]).
+
+    ``nudge_token``: the placebo of token n nudges only where slot t's packet delivers token n.
+    Where the channel erases it, removing n changes nothing (its gain is exactly 0), so an
+    ungated placebo would calibrate "no information" with perturbations the token never had."""
 
     mask: np.ndarray
     withhold_slots: int = 0
     nudge: np.ndarray | None = None
+    nudge_token: int | None = None
+
+    def nudges(self, reception) -> bool:
+        """Whether slot t's action is nudged, given slot t's ``reception`` of this lane."""
+        if self.nudge is None:
+            return False
+        return self.nudge_token is None or bool(reception.received[self.nudge_token])
 
 
 def _header(agent, obs: dict) -> tuple[np.ndarray | None, int]:
@@ -120,7 +131,7 @@ def lane_rollouts(envs: list, agent, state, obs: dict, info: dict, lanes: list[L
                                 None if generators is None else [generators[i] for i in live])
         still = []
         for i, new, action in zip(live, stepped, actions, strict=True):
-            if tau == 0 and lanes[i].nudge is not None:
+            if tau == 0 and lanes[i].nudges(receptions[i]):
                 new, action = _nudged(new, action, lanes[i].nudge)
             states[i] = new
             observations[i], reward, terminated, truncated, infos[i] = envs[i].step(action)
