@@ -216,8 +216,20 @@ def _floor(inputs: Inputs) -> list[Path] | str:
                        inputs.formats)
 
 
+def _selectors(inputs: Inputs) -> list[Path] | str:
+    from wmcdt_cli.analysis.render import write_table
+    from wmcdt_cli.analysis.selectors import selector_frame, selector_table
+
+    frame = selector_frame(inputs.final, inputs.settings)
+    if frame.height == 0:
+        return ("needs final evaluations of one method trained with its own selector and with "
+                "another at one budget: `wmcdt train selector=random ...`, then `wmcdt eval`")
+    return write_table(selector_table(frame, inputs.settings), frame,
+                       inputs.out_dir / "selectors", inputs.formats)
+
+
 PARTS: list[tuple[str, Callable[[Inputs], list[Path] | str]]] = [
-    ("floor", _floor), ("conv", _convergence), ("conv2", _losses),
+    ("floor", _floor), ("selectors", _selectors), ("conv", _convergence), ("conv2", _losses),
     ("return/success vs budget", _budgets),
     ("per", _per), ("complexity", _complexity), ("civ", _civ),
     ("ablation_dynamics", _ablation("dynamics")), ("ablation_encoder", _ablation("encoder")),
