@@ -158,7 +158,9 @@ def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
         assert len(record[f"placebo_gains_{protocol}"]) == 2
         assert 0 <= record[f"flips_{protocol}"] <= 2
     assert record["true_gain"] == record["true_gain_closed_loop"]
-    assert len(record["civ_draws"]) == 4
+    assert len(record["civ_draws"]) == 4 and len(record["civ_closed_loop_draws"]) == 4
+    assert record["civ_closed_loop"] == pytest.approx(np.mean(record["civ_closed_loop_draws"]),
+                                                      abs=1e-6)
     assert record["civ"] == pytest.approx(np.mean(record["civ_draws"]), abs=1e-6)
     assert record["policy"] == "stochastic" and record["nudge_norm"] >= 0.0
     for suffix in (".md", ".csv", ".tex", ".png", ".pdf"):

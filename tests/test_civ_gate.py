@@ -257,6 +257,50 @@ def test_twin_returns_draws_are_distinct_batched_and_reproducible():
     torch.testing.assert_close(q.reshape(12, 2), single, rtol=1e-5, atol=1e-6)
 
 
+def test_the_closed_loop_variant_filters_its_predicted_packet_at_the_sent_positions(monkeypatch):
+    """After slot t every arm receives the twin's own prediction at B_t's positions (the
+    gate keeps sending); slot t itself is filtered with each arm's subset."""
+    twin, actor, before, prev, full = _twin_and_actor()
+    masks = torch.ones(3, 3, N, dtype=torch.int8)
+    masks[:, :, 5:] = 0  # B_t = tokens 0..4
+    masks[:, 1, 0] = masks[:, 2, 3] = 0
+    seen, calls = [], []
+    embed = twin.embed
+    monkeypatch.setattr(twin, "embed", lambda t, r: seen.append(r.clone()) or embed(t, r))
+
+    def feedback(features):
+        calls.append(features.shape)
+        return torch.ones(*features.shape[:-1], N, 8)
+
+    q = twin_returns(twin, actor, before, prev, full, masks, 4, 0.9,
+                     torch.Generator().manual_seed(5), feedback=feedback)
+    assert q.shape == (3, 3) and torch.isfinite(q).all() and len(calls) == 4
+    torch.testing.assert_close(seen[0], masks.reshape(9, N).float())  # slot t: each subset
+    sent = masks[:, :1].expand(3, 3, N).reshape(9, N).float()
+    for received in seen[1:]:
+        torch.testing.assert_close(received, sent)  # after t: B_t in every arm
+    plain = twin_returns(twin, actor, before, prev, full, masks, 4, 0.9,
+                         torch.Generator().manual_seed(5))
+    assert not torch.allclose(q, plain)  # the packets after t change the rollouts
+
+
+def test_closed_loop_draws_are_batched_like_single_slots():
+    twin, actor, before, prev, full = _twin_and_actor()
+    masks = torch.ones(3, 2, N, dtype=torch.int8)
+    masks[:, 1, 0] = 0
+
+    def feedback(features):
+        return twin.decode(features)
+
+    q = twin_returns(twin, actor, before, prev, full, masks, 3, 0.9,
+                     torch.Generator().manual_seed(5), draws=4, feedback=feedback)
+    single = twin_returns(twin, actor, TwinState(before.h.repeat(4, 1), before.u.repeat(4, 1)),
+                          prev.repeat(4, 1), full.repeat(4, 1, 1), masks.repeat(4, 1, 1), 3,
+                          0.9, torch.Generator().manual_seed(5), feedback=feedback)
+    torch.testing.assert_close(q.reshape(12, 2), single, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(q[0], q[1])
+
+
 # ---- exploring outside TopM --------------------------------------------------------------------
 
 def test_explore_swaps_one_outsider_in_and_keeps_the_budget():

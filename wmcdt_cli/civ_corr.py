@@ -95,8 +95,9 @@ class CivCorrParams:
 @torch.no_grad()
 def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
                  gamma: float, generator: torch.Generator, draws: int = 1) -> dict:
-    """CIV̂, myopic VoI (each the mean of ``draws`` imagination draws, the draws as
-    ``<name>_draws`` (M, |members|)), saliency and confidence of each token of ``members``.
+    """CIV̂, its closed-loop variant (the twin filtering its own predicted packets after t),
+    myopic VoI (each the mean of ``draws`` imagination draws, the draws as ``<name>_draws``
+    (M, |members|)), saliency and confidence of each token of ``members``.
 
     The M draws are M rows of one ``twin_returns`` batch: each row draws its own noise (rows
     are independent), while the subsets of one row share it (common random numbers)."""
@@ -120,16 +121,35 @@ def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
     tokens = full.expand(draws, *full.shape[1:])
     critic = model.civ_critic(p)  # the bootstrap the run's gate uses (task or shaped V)
 
-    def q(horizon: int, bootstrap) -> np.ndarray:
+    def q(horizon: int, bootstrap, feedback=None) -> np.ndarray:
         out = twin_returns(model.twin, model.ac.actor, before, action, tokens, masks,
-                           horizon, gamma, generator, bootstrap).numpy()
+                           horizon, gamma, generator, bootstrap, feedback=feedback).numpy()
         return out[:, :1] - out[:, 1:]
 
     civ, myopic = q(p.horizon, critic), q(1, None)
+    fed = q(p.horizon, critic, predicted_packet(model))
     return {"civ": civ.mean(0), "civ_draws": civ, "myopic_voi": myopic.mean(0),
-            "myopic_voi_draws": myopic,
+            "myopic_voi_draws": myopic, "civ_closed_loop": fed.mean(0),
+            "civ_closed_loop_draws": fed,
             "saliency": saliency(encoder, z_q)[0].numpy()[members],
             "confidence": confidence(z_e, encoder.codebook, 1.0)[0].numpy()[members]}
+
+
+def predicted_packet(model):
+    """features → (…, N, D): the packet the twin predicts for a slot, as the server would
+    receive it: e_k + p_n of each image position's most probable code (``decoder=code``) or
+    the regressed vectors (``vector``), and the regressed header row(s)."""
+    twin, encoder = model.twin, model.encoder
+
+    def predict(features: torch.Tensor) -> torch.Tensor:
+        decoded = twin.decode(features, encoder.codebook, encoder.position_embedding)
+        if not twin.codebook_size:
+            return decoded
+        image = encoder.codebook[twin.code_logits(features).argmax(-1)] + \
+            encoder.position_embedding
+        return torch.cat([image.to(decoded.dtype), decoded[..., image.shape[-2]:, :]], dim=-2)
+
+    return predict
 
 
 # ---- the command's job --------------------------------------------------------------------------

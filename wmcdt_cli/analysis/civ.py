@@ -35,12 +35,13 @@ from wmcdt_cli.analysis.plots import pyplot, save
 from wmcdt_cli.analysis.render import FORMATS, TextTable, markdown, write_table
 from wmcdt_cli.analysis.robust import correlation_ci, fit_line, kendall_tau, pearson, spearman
 
-METRICS = ("civ", "myopic_voi", "saliency", "confidence")
-LABELS = {"civ": "CIV (twin, H slots)", "myopic_voi": "myopic VoI (H = 1)",
-          "saliency": "saliency ‖∂Ω/∂z_n‖", "confidence": "confidence"}
+METRICS = ("civ", "civ_closed_loop", "myopic_voi", "saliency", "confidence")
+LABELS = {"civ": "CIV (twin, H slots)", "civ_closed_loop": "CIV (twin, closed loop)",
+          "myopic_voi": "myopic VoI (H = 1)", "saliency": "saliency ‖∂Ω/∂z_n‖",
+          "confidence": "confidence"}
 PROTOCOL_NAMES = ("closed_loop", "withhold_h")
 # in return units, so "estimate = true gain" is the ideal line; the others are scores
-RETURN_UNITS = ("civ", "myopic_voi")
+RETURN_UNITS = ("civ", "civ_closed_loop", "myopic_voi")
 
 
 def load_civ(files: Iterable[Path]) -> tuple[pl.DataFrame, list[str]]:
@@ -137,6 +138,7 @@ def reliability_table(pairs: pl.DataFrame) -> pl.DataFrame:
         row = {"protocol": protocol, "pairs": pairs.height,
                "replicates": _width(pairs, f"gains_{protocol}"),
                "rho_true": reliability(pairs, protocol), "rho_civ": reliability(pairs, "civ"),
+               "rho_civ_closed_loop": reliability(pairs, "civ_closed_loop"),
                "rho_myopic_voi": reliability(pairs, "myopic_voi")}
         draws = _width(pairs, "civ_draws")
         row["k_for_0.6"] = length_for(row["rho_true"], row["replicates"])
@@ -191,17 +193,19 @@ def civ_text(table: pl.DataFrame) -> TextTable:
 
 def reliability_text(table: pl.DataFrame) -> TextTable:
     rows = [[r["protocol"], str(r["pairs"]), str(r["replicates"]), _number(r["rho_true"]),
-             _number(r["rho_civ"]), _number(r["rho_myopic_voi"]), _number(r["gain_sd"], 2),
+             _number(r["rho_civ"]), _number(r["rho_civ_closed_loop"]),
+             _number(r["rho_myopic_voi"]), _number(r["gain_sd"], 2),
              _number(r["placebo_sd"], 2),
              f"[{_number(r['placebo_low'], 2)}, {_number(r['placebo_high'], 2)}]",
              _number(r["beyond_placebo"]), _number(r["flips_rate"]),
              _number(r["placebo_flips_rate"]), _number(r["k_for_0.6"], 0),
              _number(r["m_for_0.6"], 0)] for r in table.iter_rows(named=True)]
-    return TextTable(headers=["true gain", "pairs", "K", "ρ true gain", "ρ CIV̂", "ρ myopic VoI",
+    return TextTable(headers=["true gain", "pairs", "K", "ρ true gain", "ρ CIV̂",
+                              "ρ CIV̂ closed loop", "ρ myopic VoI",
                               "gain sd", "placebo sd", "placebo 95 % range",
                               "beyond placebo", "flips / replicate", "placebo flips",
                               "K for ρ = 0.6", "M for ρ = 0.6"],
-                     right=[False] + [True] * 13, rows=rows,
+                     right=[False] + [True] * 14, rows=rows,
                      note="ρ: split-half reliability (even vs odd replicates or draws, Pearson, "
                           "Spearman-Brown corrected). beyond placebo: fraction of true gains "
                           "outside the placebo gains' central 95 % range. K (M) for ρ = 0.6: "

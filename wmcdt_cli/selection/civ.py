@@ -213,7 +213,8 @@ def explore_outside(initial: np.ndarray, priority: np.ndarray, lengths: np.ndarr
 @torch.no_grad()
 def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, masks: Tensor,
                  horizon: int, gamma: float, generator: torch.Generator | None = None,
-                 critic=None, draws: int | None = None) -> Tensor:
+                 critic=None, draws: int | None = None,
+                 feedback: Callable[[Tensor], Tensor] | None = None) -> Tensor:
     """Q̂_t(B) for every subset: (K, S) from (K, S, N) masks (paper Sec. IV-E).
 
     Each subset re-filters slot t from the same state ``before`` (K) and a_{t−1}, with only the
@@ -226,6 +227,12 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     ``draws`` = M gives (M, K, S): M independent draws of the noise per slot (each shared by
     the slot's S subsets), rolled out in one batch of M·K·S starts; ``None`` the (K, S) of one
     draw, the same numbers as ``draws=1`` for the same generator state.
+
+    ``feedback`` (features → (…, N, D) token vectors): the closed-loop variant. After slot t
+    the tokens keep flowing as in the real loop, where the gate keeps sending: each imagined
+    slot filters the packet the twin predicts for itself there, at the positions of the full
+    subset (``masks[:, 0]``, the sent B_t), in every arm. Without it, nothing is received
+    after t (the withhold_h estimand).
     """
     from ..control import imagine
     from ..twin import TwinState
@@ -248,8 +255,13 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     tokens = spread(full_tokens) * received.unsqueeze(-1)
     start, _, _ = twin.filter(TwinState(spread(before.h), spread(before.u)), spread(prev_action),
                               tokens, received, shared(1, twin.stoch)[0])
-    feats, _, _ = imagine(twin, actor, start, horizon, shared(horizon, prev_action.shape[-1]),
-                          shared(horizon, twin.stoch))
+    action_noise, state_noise = shared(horizon, prev_action.shape[-1]), shared(horizon, twin.stoch)
+    if feedback is None:
+        feats, _, _ = imagine(twin, actor, start, horizon, action_noise, state_noise)
+    else:
+        sent = masks[:, :1].expand(k0, s, n).repeat(m, 1, 1).reshape(k * s, n)
+        feats = _imagine_fed(twin, actor, start, feedback, sent.to(full_tokens.dtype),
+                             action_noise, state_noise, shared(horizon, twin.stoch))
     after = feats[1:]
     cont = torch.sigmoid(twin.continue_logit(after))
     alive = torch.cumprod(torch.cat([torch.ones_like(cont[:1]), cont[:-1]]), 0)
@@ -258,3 +270,19 @@ def twin_returns(twin, actor, before, prev_action: Tensor, full_tokens: Tensor, 
     if critic is not None:
         q = q + gamma ** horizon * alive[-1] * cont[-1] * critic(after[-1])
     return q.reshape(k0, s) if draws is None else q.reshape(m, k0, s)
+
+
+def _imagine_fed(twin, actor, start, feedback: Callable[[Tensor], Tensor], received: Tensor,
+                 action_noise: Tensor, state_noise: Tensor, post_noise: Tensor) -> Tensor:
+    """``imagine``'s rollout in which each slot then filters the packet the twin predicts
+    for itself: features (H+1, B, F). The prediction is made from the prior sample of the
+    slot, so the slot commits to one hypothesis as a real packet would resolve it."""
+    feats, state = [start.features()], start
+    for tau in range(action_noise.shape[0]):
+        action, _ = actor.action(feats[-1], action_noise[tau])
+        guess = twin.imagine_step(state, action, state_noise[tau])
+        tokens = feedback(guess.features()) * received.unsqueeze(-1)
+        state, _, _ = twin.filter_embedded(state, action, twin.embed(tokens, received),
+                                           post_noise[tau], with_prior=False)
+        feats.append(state.features())
+    return torch.stack(feats)
