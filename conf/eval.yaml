@@ -41,7 +41,7 @@ eval:
   selector: null
 civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true counterfactual gain
   states: 30               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
-  replicates: 8            # K random futures per (slot, token) (channel, wind, policy noise), shared by the arms
+  replicates: 128          # K random futures per (slot, token), shared by the arms; 128: what the closed-loop gain's reliability asks (docs/civ.md, "Choosing K and M")
   horizon_slots: 40        # slots of the true closed-loop rollouts (20 s; default-world episodes last ~20-120)
   sample_prob: 0.1         # chance that a slot with a non-empty packet is sampled
   max_episodes: 200

@@ -172,6 +172,25 @@ def test_corrupt_checkpoint_and_changed_config_are_refused(runner, runs_root):
     assert_one_line_error(invoke(runner, "train", *TINY), "different configuration")
 
 
+def test_measurement_settings_do_not_change_what_a_run_directory_is(tmp_path):
+    from omegaconf import OmegaConf
+
+    from wmcdt_cli.errors import UserError
+    from wmcdt_cli.runs import check_run_dir, same_evaluation
+
+    (tmp_path / "config.yaml").write_text(
+        "seed: 0\nworld: {n_obstacles: 40}\nciv: {replicates: 8}\neval: {episodes: 20}\n")
+    measured = OmegaConf.create({"seed": 0, "world": {"n_obstacles": 40},
+                                 "civ": {"replicates": 128}, "eval": {"episodes": 100}})
+    check_run_dir(tmp_path, measured, force=False)  # civ-corr and eval settings: the same run
+    assert same_evaluation({"seed": 0, "civ": {"replicates": 8}},
+                           {"seed": 0, "civ": {"replicates": 128}})
+    assert not same_evaluation({"seed": 0, "budget": 64}, {"seed": 0, "budget": 96})
+    other = OmegaConf.create({"seed": 0, "world": {"n_obstacles": 60}, "civ": {"replicates": 8}})
+    with pytest.raises(UserError, match="different configuration"):
+        check_run_dir(tmp_path, other, force=False)
+
+
 def test_a_nan_loss_stops_with_one_line_and_keeps_the_last_checkpoint(runner, runs_root,
                                                                        monkeypatch):
     from wmcdt_cli.methods import wmcdt_learn

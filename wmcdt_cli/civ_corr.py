@@ -62,7 +62,7 @@ class CivCorrParams:
     """``civ`` config block: slots, replicates, rollout slots, protocols, policy and draws."""
 
     states: int = 30  # ~8 s of one core per slot (easy world; docs/civ.md, "Cost")
-    replicates: int = 8
+    replicates: int = 128  # split-half ρ ≥ 0.6 for the closed-loop gain (docs/civ.md)
     horizon_slots: int = 40
     sample_prob: float = 0.1
     max_episodes: int = 200
