@@ -287,3 +287,19 @@ def test_the_twin_loss_adds_the_overshooting_term_only_when_asked():
     assert "twin/overshoot" not in metrics
     with pytest.raises(ValueError, match="overshoot"):
         TwinParams(overshoot=-1)
+
+
+def test_the_predicted_packet_is_the_most_probable_code_per_position_and_the_header():
+    import torch
+
+    from wmcdt_cli.twin import RSSM, TwinParams
+
+    torch.manual_seed(0)
+    twin = RSSM(TwinParams(deter_dim=16, stoch_dim=4, hidden_dim=16, decoder="code"),
+                num_tokens=33, token_dim=8, action_dim=3, codebook_size=16, image_tokens=32)
+    codebook, positions = torch.randn(16, 8), torch.randn(32, 8)
+    features = torch.randn(5, twin.params.feature_dim)
+    packet = twin.predicted_packet(features, codebook, positions)
+    best = twin.code_logits(features).argmax(-1)
+    torch.testing.assert_close(packet[:, :32], codebook[best] + positions, rtol=0, atol=0)
+    torch.testing.assert_close(packet[:, 32:], twin.decode(features, codebook, positions)[:, 32:])

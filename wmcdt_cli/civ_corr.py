@@ -136,20 +136,11 @@ def token_values(agent, state, obs: dict, mask: np.ndarray, members: np.ndarray,
 
 
 def predicted_packet(model):
-    """features → (…, N, D): the packet the twin predicts for a slot, as the server would
-    receive it: e_k + p_n of each image position's most probable code (``decoder=code``) or
-    the regressed vectors (``vector``), and the regressed header row(s)."""
+    """features → (…, N, D): the packet the twin predicts for a slot (``RSSM.predicted_packet``
+    with the encoder's codebook and positions)."""
     twin, encoder = model.twin, model.encoder
-
-    def predict(features: torch.Tensor) -> torch.Tensor:
-        decoded = twin.decode(features, encoder.codebook, encoder.position_embedding)
-        if not twin.codebook_size:
-            return decoded
-        image = encoder.codebook[twin.code_logits(features).argmax(-1)] + \
-            encoder.position_embedding
-        return torch.cat([image.to(decoded.dtype), decoded[..., image.shape[-2]:, :]], dim=-2)
-
-    return predict
+    return lambda features: twin.predicted_packet(features, encoder.codebook,
+                                                  encoder.position_embedding)
 
 
 # ---- the command's job --------------------------------------------------------------------------

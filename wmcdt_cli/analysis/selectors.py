@@ -23,6 +23,7 @@ import polars as pl
 
 from wmcdt_cli.analysis.comparisons import OWN_SELECTOR
 from wmcdt_cli.analysis.render import TextTable
+from wmcdt_cli.analysis.stats import return_per_kbit
 
 PAIR_KEY = ["seed", "env_seed"]
 
@@ -40,15 +41,10 @@ def _arrays(ref: pl.DataFrame, other: pl.DataFrame) -> list[np.ndarray]:
     return out
 
 
-def _eta(ret: np.ndarray, bits: np.ndarray) -> float:
-    kbit = bits.mean() / 1000.0
-    return ret.mean() / kbit if kbit > 0 else math.nan
-
-
 def _deltas(sample: np.ndarray) -> tuple[float, float]:
     """(success difference in points, return-per-kbit difference) of one set of pairs."""
     success = 100.0 * (sample[0].mean() - sample[3].mean())
-    return success, _eta(sample[1], sample[2]) - _eta(sample[4], sample[5])
+    return success, return_per_kbit(sample[1], sample[2]) - return_per_kbit(sample[4], sample[5])
 
 
 def paired_difference(per_seed: Sequence[np.ndarray], reps: int = 2000, level: float = 0.95,

@@ -211,6 +211,16 @@ class RSSM(nn.Module):
         content = self.decode(features)[..., :positions.shape[0], :] - positions
         return nearest_codes(content.float(), codebook.float())
 
+    def predicted_packet(self, features: Tensor, codebook: Tensor, positions: Tensor) -> Tensor:
+        """(..., N, D): the packet the twin expects, as the server would receive it: e_k + p_n
+        of each image position's most probable code (``code``) or the regressed vectors
+        (``vector``), with the regressed header row(s)."""
+        if not self.codebook_size:
+            return self.decode(features)
+        logits, extra = self._split(self.decoder(features))
+        image = codebook[logits.argmax(-1)] + positions
+        return torch.cat([image.to(extra.dtype), extra], dim=-2)
+
     def reward(self, features: Tensor) -> Tensor:
         """r̂: the head's scalar, or the two-hot head's expectation; with the event head, its
         mixture of that (the event-free reward) and the events' mean rewards."""
