@@ -194,17 +194,13 @@ def test_measurement_settings_do_not_change_what_a_run_directory_is(tmp_path):
 def test_a_run_of_the_film_interface_is_not_reused_by_the_honest_one(runner, runs_root):
     """A run directory trained on the FiLM interface is refused, not evaluated or resumed, by
     the same command on the honest interface (image-only codes, a GPS header)."""
-    import yaml
-    from omegaconf import OmegaConf
-
     from wmcdt_cli.launch import compose_checked
+    from wmcdt_cli.runs import claim_run_dir
 
     film = ["encoder.proprio_film=true", "tokens.header=none"]
     honest = ["encoder.proprio_film=false", "tokens.header=gps"]
-    old = compose_checked("eval", ["method=wmcdt", *TINY, *film])[0]
     run = runs_root / RUN
-    run.mkdir(parents=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(OmegaConf.to_container(old, resolve=True)))
+    claim_run_dir(run, compose_checked("eval", ["method=wmcdt", *TINY, *film])[0], force=False)
     (run / "model.pt").write_bytes(b"the older run's weights")
     for command in (["train"], ["eval", "--budget", "96"]):
         assert_one_line_error(invoke(runner, *command, "method=wmcdt", *TINY, *honest),
