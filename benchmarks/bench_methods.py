@@ -18,6 +18,7 @@ import argparse
 import time
 from pathlib import Path
 
+import bench_wmcdt
 import numpy as np
 import torch
 
@@ -36,7 +37,8 @@ WARMUP = {"wmcdt": 1000, "mbpo": 1000, "ppo": 1024, "ac": 64, "ac_rrl": 64}
 def make_agent(method: str):
     context = MethodContext(world={}, encoder={}, pretrain={},
                             selector={"name": SELECTOR.get(method, "policy")}, budget=96, seed=0,
-                            gamma=0.99, runs_root=Path("/nonexistent"))
+                            gamma=0.99, runs_root=Path("/nonexistent"),
+                            header=bench_wmcdt.RUN_HEADER, twin=bench_wmcdt.RUN_TWIN)
     agent = METHODS[method](WorldParams(), context, **SETTINGS.get(method, {}))
     torch.manual_seed(0)
     agent.model = agent.new_model(SemanticEncoder(EncoderParams()))

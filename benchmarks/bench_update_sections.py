@@ -51,8 +51,8 @@ def timed(learner: WmcdtLearner, totals: dict[str, float]) -> None:
         setattr(learner, name, wrapper)
 
 
-def filled_learner(settings: dict, alpha: float) -> WmcdtLearner:
-    agent = bench_wmcdt.make_agent()
+def filled_learner(settings: dict, alpha: float, twin: dict | None = None) -> WmcdtLearner:
+    agent = bench_wmcdt.make_agent(twin=twin)
     agent.params = dataclasses.replace(agent.params, **settings)
     learner = WmcdtLearner(agent, 0.99, 0)
     world = WorldParams()
@@ -73,10 +73,13 @@ def main() -> None:
     parser.add_argument("--alpha", type=float, default=1e-3)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a WmcdtParams field (value parsed as JSON)")
+    parser.add_argument("--twin", action="append", default=[], metavar="KEY=VALUE",
+                        help="a TwinParams field (e.g. decoder=vector; default the run config's)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
-    learner = filled_learner(settings, args.alpha)
+    twin = dict(s.split("=", 1) for s in args.twin)
+    learner = filled_learner(settings, args.alpha, twin)
     learner.update()  # the first update allocates; not timed
     totals: dict[str, float] = collections.defaultdict(float)
     timed(learner, totals)
@@ -84,7 +87,8 @@ def main() -> None:
     for _ in range(args.updates):
         learner.update()
     total = time.perf_counter() - start
-    print(f"settings {settings or 'default'}: {1e3 * total / args.updates:.1f} ms per update")
+    print(f"settings {settings or 'default'}, twin {twin or 'default'}: "
+          f"{1e3 * total / args.updates:.1f} ms per update")
     print("| section | ms per update | share |\n|---|---:|---:|")
     for name, seconds in sorted(totals.items(), key=lambda item: -item[1]):
         print(f"| `{name}` | {1e3 * seconds / args.updates:.1f} | {100 * seconds / total:.0f} % |")

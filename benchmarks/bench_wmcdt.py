@@ -21,20 +21,25 @@ import torch
 from wmcdt_cli.channel import make_channel
 from wmcdt_cli.loop import EpisodeSpec, run_episode
 from wmcdt_cli.methods import MethodContext, WmcdtAgent
-from wmcdt_cli.methods.wmcdt import WmcdtModel
 from wmcdt_cli.methods.wmcdt_learn import WmcdtLearner
 from wmcdt_cli.runlog import MemorySink, RunLog
 from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
 from wmcdt_cli.world import UAVWorldEnv, WorldParams
 
+# The run config's defaults that differ from the dataclasses' (conf/eval.yaml's tokens.header,
+# conf/twin/default.yaml's decoder), so that the benchmarks time what `wmcdt train` runs.
+RUN_HEADER = "gps"
+RUN_TWIN = {"decoder": "code"}
 
-def make_agent(selector: str = "civ") -> WmcdtAgent:
+
+def make_agent(selector: str = "civ", twin: dict | None = None,
+               header: str = RUN_HEADER) -> WmcdtAgent:
     context = MethodContext(world={}, encoder={}, pretrain={}, selector={"name": selector},
-                            budget=96, seed=0, gamma=0.99, runs_root=Path("/nonexistent"))
+                            budget=96, seed=0, gamma=0.99, runs_root=Path("/nonexistent"),
+                            header=header, twin={**RUN_TWIN, **(twin or {})})
     agent = WmcdtAgent(WorldParams(), context)
     torch.manual_seed(0)
-    agent.model = WmcdtModel(SemanticEncoder(EncoderParams()), agent.twin_params,
-                             agent.params).eval()
+    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
     return agent
 
 

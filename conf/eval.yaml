@@ -21,7 +21,7 @@ gamma: 0.99                # discount of the logged discounted return and discou
 tokens:
   n: 32                    # N candidate semantic tokens per slot (paper Sec. V-A)
   coding: fixed            # fixed: 8 bits per token (paper) | entropy: Huffman lengths from code use
-  header: none             # none | gps: the quantised goal bearing/distance and altitude in every packet (16 bits; docs/tokens.md)
+  header: gps              # gps: the quantised goal bearing/distance and altitude in every packet (16 bits) | none (docs/tokens.md)
 pretrain:                  # stage 1 of Algorithm 1, shared by every method that sends tokens
   transitions: 50000       # paper Table II: 5e4 encoder pretraining samples
   steps: 2000              # updates at batch 128

@@ -100,16 +100,13 @@ def test_a_wmcdt_learner_update_trains_the_code_decoder_on_the_replayed_codes():
     import sys
     from pathlib import Path
 
-    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
-
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import bench_methods
+    import bench_wmcdt
     from test_code_cache import _filled
 
-    agent = bench_methods.make_agent("wmcdt")
-    agent.twin_params = dataclasses.replace(agent.twin_params, decoder="code")
-    torch.manual_seed(0)
-    agent.model = agent.new_model(SemanticEncoder(EncoderParams()))
+    # no goal header: the decoder term is then the image positions' cross-entropy alone
+    agent = bench_wmcdt.make_agent("civ", twin={"decoder": "code"}, header="none")
+    agent.params = dataclasses.replace(agent.params, gate_start_steps=0)
     _, learner = _filled(encoder_every=0, slots=80, agent=agent)
     learner.updates = 50  # the update that also logs the diagnostics
     metrics = learner.update()

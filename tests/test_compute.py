@@ -59,16 +59,17 @@ def _learner(compute: Compute):
     learner = WmcdtLearner(agent, 0.99, 0, compute)
     rng = np.random.default_rng(0)
     enc = agent.model.encoder.params
+    slots = learner.replay.data["received"].shape[1]  # the tokens and the goal header's slot
     for _ in range(3):  # three short episodes of random frames and actions
         learner.replay.add(rng.integers(0, 255, (enc.image_height_px, enc.image_width_px, 3),
                                         dtype=np.uint8), np.zeros(enc.proprio_dim, np.float32),
-                           np.ones(enc.num_tokens), np.zeros(enc.action_dim, np.float32), 0.0,
+                           np.ones(slots), np.zeros(enc.action_dim, np.float32), 0.0,
                            True, True)
         for t in range(40):
             learner.replay.add(rng.integers(0, 255, (enc.image_height_px, enc.image_width_px, 3),
                                             dtype=np.uint8),
                                rng.normal(size=enc.proprio_dim).astype(np.float32),
-                               rng.integers(0, 2, enc.num_tokens),
+                               rng.integers(0, 2, slots),
                                rng.uniform(-1, 1, enc.action_dim).astype(np.float32),
                                float(rng.normal()), t < 39, False)
         learner.replay.end_episode()

@@ -90,7 +90,11 @@ def test_group_defaults_equal_the_parameter_dataclasses():
         world = OmegaConf.to_container(compose(config_name="eval")["world"])
         assert world_params_from_dict(world) == WorldParams()
         twin = OmegaConf.to_container(compose(config_name="eval")["twin"])
-        assert twin == dataclasses.asdict(TwinParams())
+        # the one documented difference (TwinParams' docstring): a run's twin decodes codes
+        # over the encoder's codebook, an RSSM built on its own has none and regresses vectors
+        assert twin.pop("decoder") == "code"
+        assert twin == {k: v for k, v in dataclasses.asdict(TwinParams()).items()
+                        if k != "decoder"}
         wmcdt = OmegaConf.to_container(compose(config_name="eval", overrides=["method=wmcdt"])[
             "method"], resolve=True)
         assert wmcdt.pop("name") == "wmcdt" and wmcdt.pop("label") == "wmcdt-civ"

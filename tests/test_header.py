@@ -131,3 +131,32 @@ def test_append_header_puts_an_arrived_header_at_position_n_and_masks_a_lost_one
     assert out.shape == (2, 33, 64) and torch.equal(out[:, :32], tokens)
     torch.testing.assert_close(out[0, 32], header_embedding(features[:1], 64)[0])
     assert not out[1, 32].any() and out_mask[:, 32].tolist() == [1.0, 0.0]
+
+
+@pytest.mark.parametrize("selector, decoder", [("civ", "code"), ("civ", "vector"),
+                                               ("random", "code")])
+def test_imagined_slots_are_priced_at_what_the_gate_keeps_of_the_predicted_packet(selector,
+                                                                                decoder):
+    """ℓ of an imagined slot (``selector_bits``): the header's 16 bits plus 8 per token that the
+    learned gate keeps (p > ½, at most the budget's 10) of the twin's predicted packet, the
+    most probable code of each position with the code decoder; a fixed selector's count else."""
+    from wmcdt_cli.methods.wmcdt import selector_bits
+    from wmcdt_cli.semantics import EncoderParams, SemanticEncoder
+
+    agent = WmcdtAgent(WorldParams(), MethodContext(
+        world={}, encoder={"proprio_film": False}, pretrain={}, selector={"name": selector},
+        budget=96, seed=0, gamma=0.99, runs_root=Path("/nonexistent"), header="gps",
+        twin={"decoder": decoder}))
+    torch.manual_seed(0)
+    agent.model = agent.new_model(SemanticEncoder(EncoderParams())).eval()
+    model, features = agent.model, torch.randn(3, 5, agent.model.twin.params.feature_dim)
+    with torch.no_grad():
+        bits = selector_bits(agent)(features)
+        packet = model.twin.predicted_packet(features, model.encoder.codebook,
+                                             model.encoder.position_embedding)[..., :32, :]
+        if selector == "civ":
+            kept = (torch.sigmoid(model.gate(packet)) > 0.5).sum(-1).clamp(max=10)
+        else:
+            kept = torch.full((3, 5), 10)
+    assert bits.shape == (3, 5)
+    torch.testing.assert_close(bits, (16 + 8 * kept).float())

@@ -110,7 +110,7 @@ def test_shapes_codes_and_bounded_tokens():
 
 def test_straight_through_gradient_reaches_the_encoder():
     torch.manual_seed(0)
-    model = SemanticEncoder().eval()
+    model = SemanticEncoder(EncoderParams(proprio_film=True)).eval()
     image, proprio = random_obs(3, model.params)
     params = [model.stages[0].weight, model.token_proj.weight, model.film[0].weight]
     target = torch.randn(3, 32, 64)

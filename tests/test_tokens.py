@@ -87,9 +87,11 @@ def test_bc_on_received_tokens_learns_the_easy_world(shared_root):
     success = np.mean([e["success"] for e in records["/episode"]])
     assert success >= 0.8, f"success {success:.2f}"
     steps = records["/step"]
-    assert all(s["bits"] == 96 and sum(s["mask"]) == 12 for s in steps)
+    # the default packet: the 16-bit GPS header and 10 image tokens of 8 bits
+    assert all(s["bits"] == 96 and sum(s["mask"][:32]) == 10 for s in steps)
     assert all(0 <= c < 256 for s in steps for c in s["codes"])
-    assert all(c == 0 for s in steps for c, m in zip(s["codes"], s["mask"], strict=True) if not m)
+    assert all(c == 0 for s in steps for c, m in zip(s["codes"], s["mask"][:32], strict=True)
+               if not m)
     assert records["/episode"][0]["selector"] == "random"
 
 
@@ -103,7 +105,7 @@ def test_every_selector_runs_within_the_budget(shared_root, selector):
     path = shared_root / f"default/bc-{selector}/budget={budget}/seed=0/eval-budget={budget}.mcap"
     steps = read_topics(path, ["/step"]).records["/step"]
     bits = {s["bits"] for s in steps}
-    assert bits == {256} if selector == "all" else max(bits) <= budget
+    assert bits == {16 + 256} if selector == "all" else max(bits) <= budget
 
 
 @pytest.mark.slow
@@ -116,23 +118,26 @@ def test_report_labels_selectors_and_the_budget_ignoring_one(shared_root, tmp_pa
 
 
 @pytest.mark.slow
-def test_bc_with_a_header_sends_and_reads_it(shared_root):
-    """The header's 16 bits ride in every packet and leave 10 tokens of 96 bits; the controller
-    reads it (the easy world's goal needs the bearing, which only the header carries)."""
+def test_bc_on_the_film_encoder_without_a_header_sends_12_tokens_and_flies(shared_root):
+    """The interface before issue "Vision that matters", kept for comparison: no header, so 96
+    bits are 12 tokens; the bearing reaches the server only through the FiLM inside the codes
+    (the easy world's goal needs it)."""
     result = run(shared_root, "eval", "--budget", "96", "--episodes", "10", "method=bc",
-                 "encoder.proprio_film=false", "tokens.header=gps", "experiment_name=hdr", *TINY)
+                 "encoder.proprio_film=true", "tokens.header=none", "experiment_name=film",
+                 *TINY)
     assert result.exit_code == 0, result.output
-    path = shared_root / "hdr/bc-random/budget=96/seed=0/eval-budget=96.mcap"
+    path = shared_root / "film/bc-random/budget=96/seed=0/eval-budget=96.mcap"
     records = read_topics(path, ["/step", "/episode"]).records
-    assert all(s["bits"] == 16 + 8 * sum(s["mask"][:32]) and sum(s["mask"][:32]) == 10
-               for s in records["/step"])
+    assert all(s["bits"] == 96 and sum(s["mask"][:32]) == 12 for s in records["/step"])
     success = np.mean([e["success"] for e in records["/episode"]])
     assert success >= 0.7, f"success {success:.2f}"
 
 
-def test_budget_below_one_token_is_refused(shared_root):
+def test_budget_below_the_header_or_one_token_is_refused(shared_root):
     result = run(shared_root, "eval", "--budget", "4", "method=bc", *TINY)
-    assert result.exit_code == 2 and "fits no token" in result.stderr
+    assert result.exit_code == 2 and "does not fit the 16-bit header" in result.stderr
+    result = run(shared_root, "eval", "--budget", "4", "method=bc", "tokens.header=none", *TINY)
+    assert result.exit_code == 2 and "fits no token of 8 bits" in result.stderr
 
 
 @pytest.mark.slow

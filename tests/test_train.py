@@ -132,7 +132,8 @@ def test_training_is_deterministic(tmp_path, runner, monkeypatch, precision):
 
 
 @pytest.mark.parametrize("args, needles", [
-    (["--budget", "4"], ["budget=4", "fits no token"]),
+    (["--budget", "4"], ["budget=4", "does not fit the 16-bit header"]),
+    (["--budget", "4", "tokens.header=none"], ["budget=4", "fits no token"]),
     (["twin.variant=gru"], ["twin.variant"]),
     (["method.price_mode=sometimes"], ["price_mode"]),
     (["train.env_steps=0"], ["train.env_steps"]),

@@ -17,7 +17,7 @@ from omegaconf import MISSING
 class TokensSchema:
     n: int = 32
     coding: str = "fixed"
-    header: str = "none"
+    header: str = "gps"
 
 
 @dataclass

@@ -14,7 +14,7 @@ cnn_channels: [32, 64]
 cnn_patch_sizes: [4, 2]
 hidden_dim: 128
 variant: td
-proprio_film: true       # the proprio FiLM inside every code; false: image-only codes (docs/tokens.md)
+proprio_film: false      # image-only codes (the GPS/IMU goes in the packet header); true: the proprio FiLM inside every code (docs/tokens.md)
 context_rows: 0          # token context in grid cells each side (0, 0: non-overlapping patches; docs/tokens.md)
 context_cols: 0
 value_weight: 0.5

@@ -18,6 +18,6 @@ reward_bins: 41
 reward_symlog_limit: 3.0  # bins over ±symexp(3) ≈ ±19 reward units
 event_head: false         # a none / collision / success head with a balanced loss; r̂ its calibrated mixture (twin.events)
 event_weight: 1.0
-decoder: vector           # vector: regress each token vector | code: a categorical over the codebook per image position (twin.rssm)
+decoder: code             # code: a categorical over the codebook per image position | vector: regress each token vector (twin.rssm)
 overshoot: 0              # K: also fit the reward/event heads on states imagined 1..K steps ahead (latent overshooting); 0 off
 overshoot_weight: 1.0

@@ -194,8 +194,11 @@ class WmcdtAgent(LearnedTokenAgent):
 
 def selector_bits(agent: WmcdtAgent):
     """ℓ(features) for imagined slots: the bits the current selector would send for the tokens
-    the twin decodes there (learned gate: TopM ∩ {p > ½}; others: their fixed count), plus
-    the header's bits."""
+    the twin expects there (learned gate: TopM ∩ {p > ½}; others: their fixed count), plus
+    the header's bits. The gate reads the twin's predicted packet (``RSSM.predicted_packet``):
+    with ``decoder=code`` each position's most probable code, a vector like those the gate
+    is trained on, instead of the expectation over the codebook, which also costs a softmax
+    and a product with the codebook per position (docs/performance.md)."""
     model, budget, header = agent.model, agent.token_budget, float(agent.header.bits)
     bits = int(agent.fixed[0])
     n = agent.fixed.shape[0]
@@ -204,8 +207,8 @@ def selector_bits(agent: WmcdtAgent):
     def bits_of(features: torch.Tensor) -> torch.Tensor:
         if not agent.selector.learned:
             return torch.full(features.shape[:-1], float(cap * bits) + header)
-        decoded = model.twin.decode(features, model.encoder.codebook,
-                                    model.encoder.position_embedding)
+        decoded = model.twin.predicted_packet(features, model.encoder.codebook,
+                                              model.encoder.position_embedding)
         p = torch.sigmoid(model.gate(decoded[..., :n, :]))
         kept = (p > 0.5).sum(-1).clamp(max=cap)
         return kept.to(features.dtype) * bits + header

@@ -51,11 +51,12 @@ class EncoderParams:
     hidden_dim: int = 128
     # Which encoder objective (see ``encoder_loss``); one of VARIANTS.
     variant: str = "td"
-    # True: the proprio vector modulates every token (scale-only FiLM, z ← z·(1 + γ(p))), the
-    # design before issue "Vision that matters". Measured there, it made every code of a frame
-    # depend on the goal bearing; False keeps the codes a function of the image patch alone
+    # False: the codes are a function of the image patch alone, and the GPS/IMU reaches the
+    # server in the packet header. True: the proprio vector modulates every token (scale-only
+    # FiLM, z ← z·(1 + γ(p))), the design before issue "Vision that matters", kept for
+    # comparison; measured there, it made every code of a frame depend on the goal bearing
     # (docs/tokens.md, ``benchmarks/probe_tokens.py``).
-    proprio_film: bool = True
+    proprio_film: bool = False
     # Context of a token, in grid cells each side: after the patch CNN, token (r, c) also reads
     # the cells within ``context_rows`` rows and ``context_cols`` columns of it (zero-padded),
     # through one residual layer. 0, 0 = non-overlapping patches. An obstacle's distance sits in

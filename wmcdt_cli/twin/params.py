@@ -35,7 +35,9 @@ class TwinParams:
     overshooting, applied to the heads imagination reads), weight ``overshoot_weight``; 0 off.
     ``decoder``: ``vector`` regresses every position's token vector e_k + p_n (squared error);
     ``code`` predicts each image position's code as a categorical over the codebook
-    (cross-entropy; the decoded vector is the expected one), and regresses the header's.
+    (cross-entropy; the decoded vector is the expected one), and regresses the header's. The
+    run config's default is ``code`` (conf/twin/default.yaml, docs/results.md); the dataclass
+    keeps ``vector``, which needs no codebook, for an RSSM built on its own.
     """
 
     variant: str = "rssm"
