@@ -3,7 +3,7 @@
 # steps (`wmcdt train experiment=smoke`, then `wmcdt eval experiment=smoke method=wmcdt`).
 # The settings of WM-CDT's easy-world learning test (tests/test_learning.py, docs/results.md),
 # except that the gate starts at its default fraction of the run (2k env steps), on two torch
-# threads: 8.6 minutes on an idle 2-core machine, stage 1 included, 100 % success at 10k env steps
+# threads: 7.1 minutes on an idle 2-core machine, stage 1 included, 100 % success at 10k env steps
 # (docs/performance.md, "A first run that learns"). On a machine that is busy with other work,
 # add train.threads=1: there a second thread makes every operator wait (docs/performance.md,
 # "Torch threads"). `experiment=plumbing` is the 1-minute version for tests of the toolchain.
