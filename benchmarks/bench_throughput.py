@@ -12,7 +12,9 @@ first update is due) pinned to one core with one torch thread, unless a layout s
 ``--baseline``: each method runs in this tree and in the baseline tree at the same time, one
 per core, and the cores are swapped between repeats, so both see the same machine; the ratio
 is the speed-up of this tree. ``--set method.key=value`` changes a method setting in both
-trees (e.g. the update ratio, ``wmcdt.train_every=2``). ``--layouts``: for the named methods,
+trees (e.g. the update ratio, ``wmcdt.train_every=2``). A tree with the ``allocator`` setting
+runs with the one ``wmcdt train`` would use (``WMCDT_ALLOCATOR``, default ``retain``).
+``--layouts``: for the named methods,
 the three ways of using two cores (one process with one thread, one process with two
 threads, two processes with one thread each, counted together).
 """
@@ -43,6 +45,12 @@ def worker(tree: str, method: str, steps: int, threads: int, core: int | None,
 
     import wmcdt_cli
 
+    try:  # the allocator `wmcdt train` sets in a tree that has the setting (WMCDT_ALLOCATOR)
+        from wmcdt_cli.allocator import use_allocator
+    except ImportError:
+        pass
+    else:
+        use_allocator(os.environ.get("WMCDT_ALLOCATOR", "retain"))
     bench_methods.SETTINGS[method] = {**bench_methods.SETTINGS.get(method, {}),
                                       **json.loads(settings)}
     ms = bench_methods.training(bench_methods.make_agent(method), method, steps)

@@ -1,7 +1,8 @@
 """Where one WM-CDT update's time goes: wall ms per update of each section of the learner.
 
     python benchmarks/bench_update_sections.py [--updates 16] [--alpha 1e-3]
-        [--set encoder_every=0 --set civ_draws=2 ...]
+        [--set encoder_every=0 --set civ_draws=2 ...] [--twin code_rank=16 ...]
+        [--allocator retain|system]
 
 The untrained model of ``bench_wmcdt.make_agent`` (default world, civ gate) fills a replay with
 2,000 exploring slots, then runs ``--updates`` updates with the gate and the encoder on their
@@ -22,10 +23,12 @@ import time
 from pathlib import Path
 
 import torch
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_wmcdt  # noqa: E402
 
+from wmcdt_cli.allocator import ALLOCATORS, use_allocator  # noqa: E402
 from wmcdt_cli.channel import make_channel  # noqa: E402
 from wmcdt_cli.loop import EpisodeSpec, run_episode  # noqa: E402
 from wmcdt_cli.methods.wmcdt_learn import WmcdtLearner  # noqa: E402
@@ -75,10 +78,14 @@ def main() -> None:
                         help="a WmcdtParams field (value parsed as JSON)")
     parser.add_argument("--twin", action="append", default=[], metavar="KEY=VALUE",
                         help="a TwinParams field (e.g. decoder=vector; default the run config's)")
+    parser.add_argument("--allocator", choices=ALLOCATORS, default="retain",
+                        help="the process's malloc setting (wmcdt_cli/allocator.py)")
     args = parser.parse_args()
+    use_allocator(args.allocator)
     torch.set_num_threads(1)
     settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
-    twin = dict(s.split("=", 1) for s in args.twin)
+    # values typed as Hydra types an override (decoder=code → str, code_rank=16 → int)
+    twin = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.twin)}
     learner = filled_learner(settings, args.alpha, twin)
     learner.update()  # the first update allocates; not timed
     totals: dict[str, float] = collections.defaultdict(float)

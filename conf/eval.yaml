@@ -68,6 +68,9 @@ progress: true
 # it for a shell. One: a second thread on a loaded 2-core machine made acting 100x and
 # training 5x slower (docs/performance.md, "Torch threads").
 threads: ${oc.env:WMCDT_THREADS,1}
+# glibc malloc of a training process: retain keeps freed blocks in the heap (an update 1.3-1.4x
+# faster on one core) | system leaves malloc as it is (docs/performance.md, "The allocator").
+allocator: ${oc.env:WMCDT_ALLOCATOR,retain}
 
 hydra:
   run:

@@ -13,9 +13,10 @@ from wmcdt_cli.twin import RSSM, TwinParams, observe, twin_loss
 N_IMAGE, K, D, A = 6, 16, 8, 3
 
 
-def _twin(decoder: str = "code", header: int = 1) -> RSSM:
+def _twin(decoder: str = "code", header: int = 1, rank: int = 0) -> RSSM:
     torch.manual_seed(0)
-    params = TwinParams(deter_dim=16, stoch_dim=4, hidden_dim=32, decoder=decoder)
+    params = TwinParams(deter_dim=16, stoch_dim=4, hidden_dim=32, decoder=decoder,
+                        code_rank=rank)
     return RSSM(params, N_IMAGE + header, D, A, codebook_size=K, image_tokens=N_IMAGE)
 
 
@@ -30,9 +31,11 @@ def _batch(codes: torch.Tensor, codebook: torch.Tensor, positions: torch.Tensor)
             "cont": torch.ones(b, t), "first": first}
 
 
-def test_uniform_logits_cost_log_k_per_image_position_and_decode_the_mean_entry():
-    """−log p of a slot's tokens is summed over its positions, as the ELBO's likelihood is."""
-    twin = _twin()
+@pytest.mark.parametrize("rank", [0, 4])
+def test_uniform_logits_cost_log_k_per_image_position_and_decode_the_mean_entry(rank):
+    """−log p of a slot's tokens is summed over its positions, as the ELBO's likelihood is
+    (rank 4: the factorised head, whose per-position bias starts at 0)."""
+    twin = _twin(rank=rank)
     torch.nn.init.zeros_(twin.decoder[-1].weight)
     torch.nn.init.zeros_(twin.decoder[-1].bias)  # every logit and the header's vector are 0
     codebook, positions = torch.randn(K, D), torch.randn(N_IMAGE, D)
@@ -48,14 +51,15 @@ def test_uniform_logits_cost_log_k_per_image_position_and_decode_the_mean_entry(
     assert torch.equal(decoded[..., N_IMAGE:, :], torch.zeros(2, 3, 1, D))
 
 
-def test_the_code_decoder_learns_the_codes_that_were_sent():
+@pytest.mark.parametrize("rank", [0, 4])
+def test_the_code_decoder_learns_the_codes_that_were_sent(rank):
     """Each position's code is a function of the previous action: after training, the most
-    probable code is the sent one at almost every position, and the vector decoder of the
-    same twin size is scored by the same rule for comparison."""
+    probable code is the sent one at almost every position, with the full head and with the
+    factorised one (rank 4 < K = 16)."""
     g = torch.Generator().manual_seed(1)
     codebook, positions = torch.randn(K, D, generator=g), torch.randn(N_IMAGE, D, generator=g)
     table = torch.randint(0, K, (2, N_IMAGE), generator=g)
-    twin = _twin()
+    twin = _twin(rank=rank)
     optimizer = torch.optim.Adam(twin.parameters(), lr=3e-3)
     for _ in range(150):
         sign = torch.randint(0, 2, (8, 6), generator=g)
@@ -72,6 +76,23 @@ def test_the_code_decoder_learns_the_codes_that_were_sent():
         predicted = twin.predicted_codes(features, codebook, positions)
     assert (predicted == batch["codes"]).float().mean() > 0.95
     assert metrics["twin/decoder"] < 0.5 * N_IMAGE * math.log(K)
+
+
+def test_the_factorised_head_has_n_r_plus_r_k_outputs_and_a_rank_of_0_or_more():
+    """code_rank r: the last layer emits N·r numbers (not N·K), one r → K matrix is shared by
+    the positions, and the logits keep their (…, N, K) shape for the loss and the packet."""
+    full, low = _twin(), _twin(rank=4)
+    assert full.decoder[-1].out_features == N_IMAGE * K + D
+    assert low.decoder[-1].out_features == N_IMAGE * 4 + D
+    assert tuple(low.code_out.weight.shape) == (K, 4)
+    features = torch.randn(5, low.params.feature_dim)
+    logits, header = low._split(low.decoder(features))
+    assert logits.shape == (5, N_IMAGE, K) and header.shape == (5, 1, D)
+    codebook, positions = torch.randn(K, D), torch.randn(N_IMAGE, D)
+    codes = low.predicted_codes(features, codebook, positions)
+    assert torch.equal(codes, logits.argmax(-1))
+    with pytest.raises(ValueError, match="code_rank"):
+        TwinParams(decoder="code", code_rank=-1)
 
 
 def test_the_code_decoder_needs_codes_and_a_codebook():

@@ -131,7 +131,7 @@ RANGES: dict[str, Range] = {
     "twin.min_std": POSITIVE, "twin.free_nats": NONNEG, "twin.kl_*": NONNEG,
     "twin.*_weight": NONNEG, "twin.submask_fraction": PROBABILITY,
     "twin.reward_symlog_limit": POSITIVE, "twin.reward_bins": at_least(3),
-    "twin.overshoot": COUNT0, "twin.*": COUNT,
+    "twin.overshoot": COUNT0, "twin.code_rank": COUNT0, "twin.*": COUNT,
     "selector.positions": COUNT0,
 }
 

@@ -18,8 +18,8 @@ from .errors import UserError
 # settings only, so a finished run can be continued with more env steps; ``log`` says what the
 # log files hold beside the results, not what the run is; ``eval`` and ``civ`` are how a trained
 # run is measured, so a changed civ-corr default must not orphan the runs trained before it).
-VOLATILE_KEYS = ("civ", "eval", "force", "log", "progress", "run_dir", "runs_root",
-                 "scale_name", "train")
+VOLATILE_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir",
+                 "runs_root", "scale_name", "train")
 
 
 def stored_identity(cfg: dict) -> dict:
@@ -29,7 +29,7 @@ def stored_identity(cfg: dict) -> dict:
 def same_evaluation(old: dict, new: dict) -> bool:
     """Whether two resolved configs describe the same evaluation (paths, flags and the
     civ-corr settings aside: ``wmcdt eval`` does not read them)."""
-    ignore = ("civ", "force", "log", "progress", "run_dir", "runs_root")
+    ignore = ("allocator", "civ", "force", "log", "progress", "run_dir", "runs_root")
     return {k: v for k, v in old.items() if k not in ignore} == {
         k: v for k, v in new.items() if k not in ignore}
 

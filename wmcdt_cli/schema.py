@@ -87,6 +87,7 @@ class EvalSchema:
     log: LogSchema = field(default_factory=LogSchema)
     progress: bool = True
     threads: int = 1
+    allocator: str = "retain"
     world: Any = MISSING
     channel: Any = MISSING
     method: Any = MISSING

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from .allocator import ALLOCATORS, use_allocator
 from .analysis.stats import return_per_kbit
 from .channel import make_channel
 from .control.compute import Compute, resolve_compute
@@ -73,6 +74,8 @@ def train_preflight(cfg: DictConfig, run_dir: Path):
         raise UserError(f"train.eval_episodes={t.eval_episodes}; give 0 or more")
     log_options(cfg, "train")
     train_compute(cfg)
+    if str(cfg.get("allocator", "retain")) not in ALLOCATORS:
+        raise UserError(f"allocator={cfg.allocator}; choose one of {', '.join(ALLOCATORS)}")
     components = build_components(cfg, run_dir)
     check_writable(run_dir)
     if bool(cfg.force):  # the run starts over; train() moves the old one aside first
@@ -373,9 +376,14 @@ def _plain(node):
 
 def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResult:
     """Train with ``train.threads`` torch threads (restored afterwards: results depend on the
-    thread count, and the caller's process may go on to other work)."""
+    thread count, and the caller's process may go on to other work) and the ``allocator``
+    (a process setting that changes no result: wmcdt_cli/allocator.py)."""
     if bool(cfg.force) and run_dir.is_dir() and any(run_dir.iterdir()):
         log(f"--force: the previous run moved to {set_aside(run_dir)}")
+    try:
+        use_allocator(str(cfg.get("allocator", "retain")))
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.train.threads)))
     try:

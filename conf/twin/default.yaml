@@ -19,5 +19,6 @@ reward_symlog_limit: 3.0  # bins over ±symexp(3) ≈ ±19 reward units
 event_head: false         # a none / collision / success head with a balanced loss; r̂ its calibrated mixture (twin.events)
 event_weight: 1.0
 decoder: code             # code: a categorical over the codebook per image position | vector: regress each token vector (twin.rssm)
+code_rank: 0              # decoder=code: 0 a full hidden → N·K head | r: N r-vectors, one shared r → K matrix (TwinParams)
 overshoot: 0              # K: also fit the reward/event heads on states imagined 1..K steps ahead (latent overshooting); 0 off
 overshoot_weight: 1.0

@@ -38,6 +38,10 @@ class TwinParams:
     (cross-entropy; the decoded vector is the expected one), and regresses the header's. The
     run config's default is ``code`` (conf/twin/default.yaml, docs/results.md); the dataclass
     keeps ``vector``, which needs no codebook, for an RSSM built on its own.
+    ``code_rank``: with ``decoder=code``, 0 gives every image position its own K logits from
+    the last hidden layer (a hidden × N·K product, the largest in the twin); r > 0 gives each
+    position an r-dimensional vector instead, mapped to the K logits by one matrix shared by
+    the positions plus a per-position bias (N·r + r·K products: docs/performance.md).
     """
 
     variant: str = "rssm"
@@ -58,6 +62,7 @@ class TwinParams:
     event_head: bool = False
     event_weight: float = 1.0
     decoder: str = "vector"
+    code_rank: int = 0
     overshoot: int = 0
     overshoot_weight: float = 1.0
 
@@ -72,6 +77,8 @@ class TwinParams:
             raise ValueError(f"twin.reward_head must be mse or twohot, got {self.reward_head!r}")
         if self.decoder not in ("vector", "code"):
             raise ValueError(f"twin.decoder must be vector or code, got {self.decoder!r}")
+        if self.code_rank < 0:
+            raise ValueError(f"twin.code_rank must be >= 0 (0: a full head), got {self.code_rank}")
         if self.overshoot < 0 or self.overshoot_weight < 0:
             raise ValueError("twin.overshoot and twin.overshoot_weight must be >= 0")
         if self.reward_bins < 3 or self.reward_symlog_limit <= 0:

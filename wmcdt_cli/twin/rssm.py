@@ -100,9 +100,14 @@ class RSSM(nn.Module):
         self.post_head = _mlp(post_in, p.hidden_dim, width) if stoch else None
         feat = p.feature_dim
         extra = num_tokens - self.image_tokens  # the header's position(s): always regressed
-        self.decoder = _mlp(feat, p.hidden_dim, self.image_tokens * self.codebook_size +
+        self.code_rank = p.code_rank if self.codebook_size else 0
+        self.code_width = self.code_rank or self.codebook_size
+        self.decoder = _mlp(feat, p.hidden_dim, self.image_tokens * self.code_width +
                             extra * token_dim) if self.codebook_size else \
             _mlp(feat, p.hidden_dim, num_tokens * token_dim)
+        if self.code_rank:  # the factorised code head (TwinParams)
+            self.code_out = nn.Linear(p.code_rank, self.codebook_size, bias=False)
+            self.code_bias = nn.Parameter(torch.zeros(self.image_tokens, self.codebook_size))
         twohot = p.reward_head == "twohot"
         self.reward_head = _mlp(feat, p.hidden_dim, p.reward_bins if twohot else 1)
         if twohot:  # uniform at the start: E[r] = 0 (the bins are symmetric), DreamerV3's init
@@ -249,9 +254,12 @@ class RSSM(nn.Module):
         return Gaussian(mean, F.softplus(raw) + self.params.min_std)
 
     def _split(self, out: Tensor) -> tuple[Tensor, Tensor]:
-        n, k = self.image_tokens, self.codebook_size
-        logits = out[..., :n * k].unflatten(-1, (n, k))
-        return logits, out[..., n * k:].unflatten(-1, (self.num_tokens - n, self.token_dim))
+        """The decoder's output → ((..., N_image, K) code logits, (..., extra, D) header)."""
+        n, w = self.image_tokens, self.code_width
+        logits = out[..., :n * w].unflatten(-1, (n, w))
+        if self.code_rank:
+            logits = self.code_out(logits) + self.code_bias
+        return logits, out[..., n * w:].unflatten(-1, (self.num_tokens - n, self.token_dim))
 
     def _empty_embed(self, batch: int) -> Tensor:
         z = next(self.parameters())
