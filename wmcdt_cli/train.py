@@ -380,14 +380,12 @@ def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResu
     (a process setting that changes no result: wmcdt_cli/allocator.py)."""
     if bool(cfg.force) and run_dir.is_dir() and any(run_dir.iterdir()):
         log(f"--force: the previous run moved to {set_aside(run_dir)}")
-    try:
-        use_allocator(str(cfg.get("allocator", "retain")))
-    except ValueError as exc:
-        raise UserError(str(exc)) from exc
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.train.threads)))
     try:
-        return Trainer(cfg, run_dir, progress, log).run()
+        trainer = Trainer(cfg, run_dir, progress, log)  # its preflight checks the allocator name
+        use_allocator(str(cfg.get("allocator", "retain")))
+        return trainer.run()
     finally:
         torch.set_num_threads(threads)
 
