@@ -21,7 +21,10 @@ COMMON = ["world=easy", "budget=96", "seed=0", "pretrain.transitions=10000",
 # method → (env steps, success threshold, method settings); the
 # figures measured at these settings are in docs/results.md
 RUNS = {
-    "wmcdt": (10_000, 0.9, ["method.prefill_steps=1000", "method.gate_start_steps=6000"]),
+    # WM-CDT at its default update ratio (one update per 4 env steps) learns this world by 3k
+    # env steps; 10k were needed at one per 8. With the gate from 3k of 5k, seed 0 had 70 %:
+    # the gate needs its 2.5k env steps (docs/results.md, section 1)
+    "wmcdt": (6_000, 0.9, ["method.prefill_steps=1000", "method.gate_start_steps=3500"]),
     "ac": (20_000, 0.6, []),
     # AC-RRL's bound is for its recurrent controller, its gate not yet trained (it sends its
     # initial ~12 tokens). With the gate training from the start, 6 of 7 runs at 20k had
@@ -44,9 +47,12 @@ RUNS = {
 
 
 @pytest.fixture(scope="module")
-def shared(tmp_path_factory):
-    """One runs root for the module, so that stage 1 is trained once."""
-    root = tmp_path_factory.mktemp("learning") / "runs"
+def shared(tmp_path_factory, worker_id):
+    """One runs root for the module's tests on every xdist worker, so that stage 1 is trained
+    once: the first run builds it under the artifact's lock while the other worker's first run
+    waits there, then finds it built. The methods' run directories are disjoint."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base if worker_id == "master" else base.parent) / "learning-runs"
     return CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1", "WMCDT_RUNS_ROOT": str(root)}), root
 
 

@@ -10,7 +10,8 @@ method:
   sequence_length: 32        # L
   replay_capacity: 50000     # paper: 5e4
   prefill_steps: 1000        # env steps before the first update
-  train_every: 8             # env steps per update stage (4: +9.7 points at 24k on 3 seeds for 2x the updates; docs/results.md, "The update ratio")
+  train_every: 4             # env steps per update stage (against 8: +9.7 ± 5.2 points at 24k on 3 seeds for 2x the
+                             #   updates per env step; docs/results.md, "The update ratio")
   updates_per_stage: 1
   twin_lr: 0.0003
   actor_lr: 0.0001

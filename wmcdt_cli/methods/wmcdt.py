@@ -32,7 +32,7 @@ class WmcdtParams:
     sequence_length: int = 32  # L
     replay_capacity: int = 50_000
     prefill_steps: int = 1_000  # env steps before the first update
-    train_every: int = 8  # env steps between update stages
+    train_every: int = 4  # env steps between update stages (docs/results.md, "The update ratio")
     updates_per_stage: int = 1
     twin_lr: float = 3e-4
     actor_lr: float = 1e-4
