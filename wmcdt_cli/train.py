@@ -42,6 +42,7 @@ from .runs import (
     set_aside,
     set_aside_numbered,
 )
+from .threads import torch_threads
 from .world import UAVWorldEnv
 
 
@@ -380,14 +381,10 @@ def train(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> TrainResu
     (a process setting that changes no result: wmcdt_cli/allocator.py)."""
     if bool(cfg.force) and run_dir.is_dir() and any(run_dir.iterdir()):
         log(f"--force: the previous run moved to {set_aside(run_dir)}")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(max(1, int(cfg.train.threads)))
-    try:
+    with torch_threads(cfg.train.threads):
         trainer = Trainer(cfg, run_dir, progress, log)  # its preflight checks the allocator name
         use_allocator(str(cfg.get("allocator", "retain")))
         return trainer.run()
-    finally:
-        torch.set_num_threads(threads)
 
 
 __all__ = ["TrainResult", "Trainer", "train", "train_env_seed", "train_preflight"]
