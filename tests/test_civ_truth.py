@@ -325,3 +325,23 @@ def test_civ_params_defaults_measure_both_protocols_with_the_stochastic_policy()
     p = CivCorrParams()
     assert p.protocols == ("closed_loop", "withhold_h") and p.policy == "stochastic"
     assert p.replicates % 2 == 0 and p.draws % 2 == 0  # two equal halves for the reliability
+
+
+def test_weighted_spearman_is_spearman_on_the_repeated_pairs():
+    """A cluster bootstrap replicate, as multiplicities, gives the ρ of the rows it repeats."""
+    from wmcdt_cli.analysis.civ_stats import weighted_spearman_rows
+    from wmcdt_cli.analysis.robust import spearman
+
+    rng = np.random.default_rng(2)
+    for n in (3, 8, 60):
+        x, y = rng.integers(0, 4, n).astype(float), rng.normal(size=n)
+        weights = rng.integers(0, 3, (20, n)).astype(float)
+        weights[:, 0] += 1
+        weights[0] = 0
+        weights[0, :2] = [1, 5]  # two pairs; constant x there when they tie
+        got = weighted_spearman_rows(x, y, weights)
+        for r in range(len(weights)):
+            rows = np.repeat(np.arange(n), weights[r].astype(int))
+            want = spearman(x[rows], y[rows])
+            assert (math.isnan(want) and math.isnan(got[r])) or got[r] == pytest.approx(
+                want, abs=1e-12), (n, r)

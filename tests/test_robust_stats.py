@@ -11,11 +11,14 @@ from wmcdt_cli.analysis.robust import (
     correlation_ci,
     fit_line,
     iqm,
+    kendall_rows,
     kendall_tau,
     pearson,
+    pearson_rows,
     probability_of_improvement,
     probability_of_improvement_ci,
     spearman,
+    spearman_rows,
     stratified_bootstrap_ci,
 )
 
@@ -256,3 +259,34 @@ def test_fit_line_hand_example():
 def test_fit_line_constant_x_is_nan():
     assert all(math.isnan(v) for v in fit_line([2, 2, 2], [1, 2, 3]))
     assert all(math.isnan(v) for v in fit_line([1.0], [1.0]))
+
+
+# --- many rows at once (the bootstrap's replicates) -------------------------------------------
+
+
+@pytest.mark.parametrize("scalar, rows", [(pearson, pearson_rows), (spearman, spearman_rows),
+                                          (kendall_tau, kendall_rows)])
+@pytest.mark.parametrize("n", [2, 3, 17, 400])
+def test_rowwise_correlations_equal_the_scalar_ones_row_by_row(scalar, rows, n):
+    """Continuous rows, heavily tied rows, constant rows and resampled rows with repeats:
+    each row's value is the scalar function's (NaN where it is NaN)."""
+    rng = np.random.default_rng(n)
+    x = np.concatenate([rng.normal(size=(6, n)), rng.integers(0, 3, (6, n)).astype(float),
+                        np.ones((1, n))])
+    y = np.concatenate([rng.normal(size=(6, n)), rng.integers(0, 2, (6, n)).astype(float),
+                        rng.normal(size=(1, n))])
+    pick = rng.integers(0, n, (4, n))
+    x, y = np.concatenate([x, x[0][pick]]), np.concatenate([y, y[0][pick]])
+    want = np.array([scalar(a, b) for a, b in zip(x, y, strict=True)])
+    np.testing.assert_allclose(rows(x, y), want, rtol=0, atol=1e-12)
+    assert np.isnan(rows(x, y)[12])  # the constant row
+
+
+def test_correlation_ci_of_a_rowwise_statistic_equals_the_replicate_loop():
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=40), rng.normal(size=40)
+    y[:20] += x[:20]
+    for statistic in (pearson, spearman, kendall_tau):
+        fast = correlation_ci(x, y, statistic, reps=300, seed=3)
+        slow = correlation_ci(x, y, lambda a, b, f=statistic: f(a, b), reps=300, seed=3)
+        assert fast == pytest.approx(slow, abs=1e-12)

@@ -93,19 +93,55 @@ def spearman_difference_ci(a: np.ndarray, b: np.ndarray, gain: np.ndarray,
     point = spearman(a, g) - spearman(b, g)
     if a.size < 3:
         return point, math.nan, math.nan
-    names, index = np.unique(groups, return_inverse=True)
-    members = [np.flatnonzero(index == c) for c in range(len(names))]
+    _, index = np.unique(groups, return_inverse=True)
+    clusters_n = int(index.max()) + 1
     rng = np.random.default_rng(seed)
-    stats = np.empty(reps)
-    for r in range(reps):
-        rows = np.concatenate([members[c] for c in rng.integers(0, len(members), len(members))])
-        stats[r] = spearman(a[rows], g[rows]) - spearman(b[rows], g[rows])
+    draws = rng.integers(0, clusters_n, size=(reps, clusters_n))
+    # a replicate as each row's multiplicity (its cluster's draws): Spearman's ρ of the
+    # resampled rows, without building them (``weighted_spearman_rows``)
+    weights = _counts(draws, clusters_n)[:, index]
+    stats = weighted_spearman_rows(a, g, weights) - weighted_spearman_rows(b, g, weights)
     stats = stats[np.isfinite(stats)]
     if stats.size == 0:
         return point, math.nan, math.nan
     tail = (1.0 - level) / 2.0
     low, high = np.quantile(stats, [tail, 1.0 - tail])
     return point, float(low), float(high)
+
+
+def _counts(values: np.ndarray, size: int) -> np.ndarray:
+    """(R, size): how often each of 0 … size−1 occurs in each row of ``values`` (R, m)."""
+    offset = np.arange(values.shape[0])[:, None] * size
+    return np.bincount((values + offset).ravel(), minlength=values.shape[0] * size).reshape(
+        values.shape[0], size).astype(np.float64)
+
+
+def _weighted_ranks(x: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, n): the average rank (1-based, ties sharing the mean rank) that x_i has in the
+    sample repeating each x_i ``weights[r, i]`` times; (R,): whether that sample holds one
+    value only."""
+    _, group = np.unique(x, return_inverse=True)
+    size = int(group.max()) + 1
+    rows = weights.shape[0]
+    counts = np.bincount((group[None, :] + np.arange(rows)[:, None] * size).ravel(),
+                         weights=weights.ravel(), minlength=rows * size).reshape(rows, size)
+    below = np.cumsum(counts, axis=1) - counts
+    return (below + (counts + 1.0) / 2.0)[:, group], (counts > 0).sum(1) < 2
+
+
+def weighted_spearman_rows(x: np.ndarray, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(R,): Spearman's ρ of the sample that repeats pair i ``weights[r, i]`` times, for each
+    row r: Pearson's r of the average ranks, each pair weighted by its multiplicity. The same
+    value as ``spearman`` on the repeated pairs; NaN where x or y takes one value."""
+    (rx, x_constant), (ry, y_constant) = _weighted_ranks(x, weights), _weighted_ranks(y, weights)
+    total = weights.sum(1, keepdims=True)
+    dx = rx - (weights * rx).sum(1, keepdims=True) / total
+    dy = ry - (weights * ry).sum(1, keepdims=True) / total
+    sxy, sxx, syy = ((weights * u * v).sum(1) for u, v in ((dx, dy), (dx, dx), (dy, dy)))
+    constant = x_constant | y_constant
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = sxy / np.sqrt(sxx * syy)
+    return np.where(constant, np.nan, np.clip(r, -1.0, 1.0))
 
 
 def within_slot_spearman(values: np.ndarray, gain: np.ndarray, clusters: np.ndarray,

@@ -206,12 +206,52 @@ def correlation_ci(
         return math.nan, math.nan, math.nan
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, a.size, size=(reps, a.size))
-    replicates = np.fromiter((statistic(a[k], b[k]) for k in idx), dtype=np.float64, count=reps)
+    rows = ROWWISE.get(statistic)
+    if rows is not None:  # every replicate in one call: the same values, 2,000 calls fewer
+        replicates = rows(a[idx], b[idx])
+    else:
+        replicates = np.fromiter((statistic(a[k], b[k]) for k in idx), np.float64, count=reps)
     finite = replicates[np.isfinite(replicates)]
     point = float(statistic(a, b))
     if finite.size == 0:
         return point, math.nan, math.nan
     return (point, *_percentile_interval(finite, level))
+
+
+def pearson_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``pearson`` of each row of two (R, n) arrays: (R,), NaN where a row is constant or
+    n < 2."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if x.shape[-1] < 2:
+        return np.full(x.shape[:-1], math.nan)
+    dx, dy = x - x.mean(-1, keepdims=True), y - y.mean(-1, keepdims=True)
+    constant = (x == x[..., :1]).all(-1) | (y == y[..., :1]).all(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.einsum("rn,rn->r", dx, dy) / np.sqrt(np.einsum("rn,rn->r", dx, dx) *
+                                                     np.einsum("rn,rn->r", dy, dy))
+    return np.where(constant, math.nan, np.clip(r, -1.0, 1.0))
+
+
+def spearman_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``spearman`` of each row of two (R, n) arrays: Pearson's r on each row's average
+    ranks."""
+    return pearson_rows(stats.rankdata(x, axis=-1), stats.rankdata(y, axis=-1))
+
+
+def kendall_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``kendall_tau`` (tau-b) of each row of two (R, n) arrays, by Knight's O(n log n)
+    algorithm (``_tau_b``, compiled): the same formula as ``scipy.stats.kendalltau``."""
+    from ._kendall import tau_b_of_sorted  # numba: compiled (or loaded) on first use
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if x.shape[-1] < 2:
+        return np.full(x.shape[:-1], math.nan)
+    order = np.lexsort((y, x), axis=-1)
+    xs, ys = np.take_along_axis(x, order, -1), np.take_along_axis(y, order, -1)
+    return np.clip(tau_b_of_sorted(xs, ys, np.sort(y, axis=-1)), -1.0, 1.0)
+
+
+ROWWISE: dict[Callable, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {}
 
 
 def fit_line(x: ArrayLike, y: ArrayLike) -> tuple[float, float]:
@@ -226,3 +266,6 @@ def fit_line(x: ArrayLike, y: ArrayLike) -> tuple[float, float]:
     da = a - a.mean()
     slope = float(np.dot(da, b - b.mean()) / np.dot(da, da))
     return slope, float(b.mean() - slope * a.mean())
+
+
+ROWWISE.update({pearson: pearson_rows, spearman: spearman_rows, kendall_tau: kendall_rows})
