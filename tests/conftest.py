@@ -30,7 +30,14 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Slow tests first (a stable sort keeps the order otherwise). With two xdist workers fed
-    one test at a time (``--maxschedchunk 1``), the long learning runs then start at once and
-    overlap, and the short tests fill in around them instead of queueing behind them."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """Slow tests first, the longest first among them (``@pytest.mark.slow(minutes=M)``, a
+    rough single-core figure; a stable sort keeps the order otherwise). With two xdist workers
+    fed one test at a time (``--maxschedchunk 1``) that is the longest-first schedule: the two
+    longest runs start at once, the short tests fill in around the long ones instead of
+    queueing behind them, and the WM-CDT learning run builds the stage 1 that the other
+    learning runs share before any of them asks for it (they would wait at its lock)."""
+    def order(item):
+        slow = item.get_closest_marker("slow")
+        return (slow is None, -(slow.kwargs.get("minutes", 0) if slow else 0))
+
+    items.sort(key=order)

@@ -56,8 +56,12 @@ def shared(tmp_path_factory, worker_id):
     return CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1", "WMCDT_RUNS_ROOT": str(root)}), root
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("method", list(RUNS))
+# one core's minutes per run, for the suite's longest-first order (tests/conftest.py)
+MINUTES = {"wmcdt": 7, "mbpo": 3, "ppo": 1.7, "ac_rrl": 1.5, "ac": 1.2}
+
+
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow(minutes=MINUTES[m]))
+                                    for m in RUNS])
 def test_each_method_learns_the_easy_world(method, shared):
     runner, root = shared
     steps, threshold, extra = RUNS[method]

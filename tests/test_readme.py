@@ -4,8 +4,9 @@ run in order, as shell commands, in an empty directory, each of which must exit 
 Lines left out by design: the `train` lines (the CPU preset is ~1 h, the smoke run minutes)
 and the lines that evaluate what they train (`method=wmcdt|ppo|…` evaluations, `civ-corr`).
 The lines that need stage 1 (`pretrain-encoder` and the `bc` evaluations: the default stage 1
-collects 5·10⁴ transitions and makes 2,000 updates) run in the slow test; the fast test runs
-every other line, `wmcdt report` last.
+collects 5·10⁴ transitions and makes 2,000 updates) run in the slow test, with the one fast
+line its report check reads; the fast test runs every other line. Each ends with
+`wmcdt report`.
 """
 
 from __future__ import annotations
@@ -69,9 +70,13 @@ def test_the_fast_quickstart_lines_run_as_written(tmp_path):
     run_lines([line for line in quickstart() if kind(line) == "fast"], tmp_path)
 
 
-@pytest.mark.slow
-def test_every_quickstart_line_but_training_runs_as_written(tmp_path):
-    run_lines([line for line in quickstart() if kind(line) != "training"], tmp_path)
+@pytest.mark.slow(minutes=5.5)
+def test_the_stage1_quickstart_lines_run_as_written_and_reported(tmp_path):
+    """The stage-1 lines, in order, then the report. Of the fast lines (the test above runs
+    each) only the 30-obstacle one runs here again: the report's grouping line is about it."""
+    lines = [line for line in quickstart() if kind(line) == "stage1" or
+             kind(line) == "fast" and ("n_obstacles" in line or line.startswith("wmcdt report"))]
+    run_lines(lines, tmp_path)
     report = (tmp_path / "runs/report/report.md").read_text()
     # the PER line is its own row: the report splits it off by experiment and channel (the
     # world.n_obstacles column is there because the random line flies a 30-obstacle world)

@@ -16,6 +16,9 @@ from wmcdt_cli.runlog import read_topics
 # Small enough for the test suite; the defaults (5e4 transitions, 2000 updates) are benchmarked.
 TINY = ["world=easy", "pretrain.transitions=3000", "pretrain.steps=150",
         "method.demo_transitions=3000", "method.train_steps=400"]
+# The selector and report tests check the packets, not the flight: a clone of a few
+# demonstrations and updates (the learning tests fly the TINY clone)
+PLUMBING = [*TINY[:3], "method.demo_transitions=400", "method.train_steps=20"]
 WORLD = {"name": "easy", "goal_distance_m": 40.0, "max_slots": 100, "n_obstacles": 6}
 
 
@@ -100,7 +103,7 @@ def test_bc_on_received_tokens_learns_the_easy_world(shared_root):
 def test_every_selector_runs_within_the_budget(shared_root, selector):
     budget = 64
     result = run(shared_root, "eval", "--budget", str(budget), "--episodes", "2", "method=bc",
-                 f"selector={selector}", *TINY)
+                 f"selector={selector}", *PLUMBING)
     assert result.exit_code == 0, result.output
     path = shared_root / f"default/bc-{selector}/budget={budget}/seed=0/eval-budget={budget}.mcap"
     steps = read_topics(path, ["/step"]).records["/step"]
@@ -111,7 +114,7 @@ def test_every_selector_runs_within_the_budget(shared_root, selector):
 @pytest.mark.slow
 def test_report_labels_selectors_and_the_budget_ignoring_one(shared_root, tmp_path):
     run(shared_root, "eval", "--budget", "64", "--episodes", "2", "method=bc", "selector=all",
-        *TINY)
+        *PLUMBING)
     result = run(shared_root, "report", str(shared_root), "--out", str(tmp_path))
     assert result.exit_code == 0, result.output
     assert "all (ignores budget)" in (tmp_path / "report.md").read_text()
