@@ -18,7 +18,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from .analysis.stats import return_per_kbit
+from .analysis.metrics import return_per_kbit
 
 
 class ProgressSink:

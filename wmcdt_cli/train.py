@@ -24,7 +24,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from .allocator import ALLOCATORS, use_allocator
-from .analysis.stats import return_per_kbit
+from .analysis.metrics import return_per_kbit
 from .channel import make_channel
 from .control.compute import Compute, resolve_compute
 from .errors import UserError

@@ -6,11 +6,26 @@ Pipeline: :func:`find_logs` → :func:`load_logs` → :func:`summarise` and the 
 :func:`write_report` → tables (:mod:`~wmcdt_cli.analysis.render`) and figures.
 """
 
-from wmcdt_cli.analysis.episodes import Logs, find_logs, load_episodes, load_logs
-from wmcdt_cli.analysis.render import FORMATS, TextTable, parse_formats, write_table
-from wmcdt_cli.analysis.report import ReportResult, write_report
-from wmcdt_cli.analysis.stats import return_per_kbit, seed_interval, summarise
-from wmcdt_cli.analysis.tables import print_rich, to_csv, to_markdown
+from importlib import import_module
+
+# name → submodule. The names load on first use (PEP 562), so that a training process that
+# reads one metric (``analysis.metrics``) does not import polars, scipy and matplotlib.
+_EXPORTS = {
+    "Logs": "episodes", "find_logs": "episodes", "load_episodes": "episodes",
+    "load_logs": "episodes", "FORMATS": "render", "TextTable": "render",
+    "parse_formats": "render", "write_table": "render", "ReportResult": "report",
+    "write_report": "report", "return_per_kbit": "metrics", "seed_interval": "stats",
+    "summarise": "stats", "print_rich": "tables", "to_csv": "tables", "to_markdown": "tables",
+}
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "FORMATS",

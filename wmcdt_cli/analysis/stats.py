@@ -9,28 +9,10 @@ import numpy as np
 import numpy.typing as npt
 import polars as pl
 
+from wmcdt_cli.analysis.metrics import return_per_kbit
 from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
 
 ArrayLike = npt.ArrayLike
-
-
-def return_per_kbit(discounted_return: ArrayLike, discounted_bits: ArrayLike) -> float:
-    """Return per kbit, the ratio of means (paper eq. P1, η = R / C).
-
-    ``η = mean(R) / (mean(C) / 1000)`` with ``R`` the discounted return and ``C`` the
-    discounted bits of each episode. NaN when ``mean(C) = 0`` (nothing was sent, so η is
-    undefined rather than infinite) or when there are no episodes.
-    """
-    r = np.asarray(discounted_return, dtype=np.float64).ravel()
-    c = np.asarray(discounted_bits, dtype=np.float64).ravel()
-    if r.size != c.size:
-        raise ValueError(f"discounted_return has {r.size} values, discounted_bits {c.size}")
-    if r.size == 0:
-        return math.nan
-    mean_kbit = float(c.mean()) / 1000.0
-    if mean_kbit == 0.0:
-        return math.nan
-    return float(r.mean()) / mean_kbit
 
 
 GROUP_COLUMNS = ("method", "selector", "budget", "mode")
