@@ -101,7 +101,7 @@ def test_overrides_reach_the_config(runner, runs_root):
     # submitit runs each job in a process of its own, as on a cluster node
     ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
 ])
-def test_multirun_sweep_with_a_real_launcher(launcher, runner, runs_root):
+def test_multirun_sweep_with_a_real_launcher(launcher, runner, runs_root, monkeypatch):
     sweep = ["eval", "--episodes", "1", "method=random", "-m", "budget=64,96", *launcher]
     result = invoke(runner, *sweep)
     assert result.exit_code == 0, result.output
@@ -110,6 +110,26 @@ def test_multirun_sweep_with_a_real_launcher(launcher, runner, runs_root):
         assert read_topics(log).complete
     again = invoke(runner, *sweep)
     assert again.exit_code == 0, again.output  # a re-run finds the finished jobs
+    if "joblib" not in launcher[0]:  # submitit starts a fresh process for every job
+        return
+    # joblib's workers outlive a sweep, with the environment they started with: a sweep from
+    # the same process after WMCDT_RUNS_ROOT changed must still write where it says
+    other = runs_root.parent / "other-runs"
+    monkeypatch.setenv("WMCDT_RUNS_ROOT", str(other))
+    moved = invoke(runner, *[("budget=32" if a == "budget=64,96" else a) for a in sweep])
+    assert moved.exit_code == 0, moved.output
+    assert (other / "default/random/budget=32/seed=0/eval-budget=32.mcap").is_file()
+    assert not (runs_root / "default/random/budget=32").exists()
+
+
+def test_a_sweep_pins_the_runs_root_of_the_command_that_launched_it():
+    from wmcdt_cli.launch import pin_environment
+
+    env = {"WMCDT_RUNS_ROOT": "/x"}
+    assert pin_environment(["-m", "seed=0,1"], env) == ["-m", "seed=0,1", "runs_root=/x"]
+    assert pin_environment(["seed=0"], env) == ["seed=0"]  # one job: it runs in this process
+    assert pin_environment(["-m", "runs_root=/y"], env) == ["-m", "runs_root=/y"]
+    assert pin_environment(["--multirun", "seed=0,1"], {}) == ["--multirun", "seed=0,1"]
 
 
 def test_report_reduces_the_eval_logs(runner, runs_root, tmp_path):

@@ -9,6 +9,7 @@ then calls the ``@hydra.main`` function with ``sys.argv`` set, so that ``-m``, `
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -181,6 +182,21 @@ def _first_line(exc: Exception) -> str:
     return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
+def pin_environment(argv: list[str], environ) -> list[str]:
+    """``argv`` with ``runs_root`` fixed to ``$WMCDT_RUNS_ROOT`` for a sweep that does not set it.
+
+    The config reads the variable through ``${oc.env:...}``, which resolves where a job runs:
+    in a launcher's worker process. joblib's workers outlive a sweep in the process that
+    started them, with the environment they started with, so a second sweep from the same
+    process (a notebook, a test session) after the variable changed wrote into the first
+    sweep's root. Resolved here, every job gets the value of the command that launched it."""
+    multirun = bool({"-m", "--multirun"} & set(argv))
+    if not multirun or "WMCDT_RUNS_ROOT" not in environ or \
+            any(a.split("=", 1)[0].lstrip("+~") == "runs_root" for a in argv):
+        return list(argv)
+    return [*argv, f"runs_root={environ['WMCDT_RUNS_ROOT']}"]
+
+
 def run_hydra(
     config_name: str, task: Callable[[DictConfig], object], argv: list[str], prog: str
 ) -> None:
@@ -190,7 +206,7 @@ def run_hydra(
     )(task)
     GlobalHydra.instance().clear()
     saved = sys.argv
-    sys.argv = [prog, *argv]
+    sys.argv = [prog, *pin_environment(argv, os.environ)]
     try:
         main()
     finally:
