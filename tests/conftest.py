@@ -31,13 +31,27 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     """Slow tests first, the longest first among them (``@pytest.mark.slow(minutes=M)``, a
-    rough single-core figure; a stable sort keeps the order otherwise). With two xdist workers
-    fed one test at a time (``--maxschedchunk 1``) that is the longest-first schedule: the two
-    longest runs start at once, the short tests fill in around the long ones instead of
-    queueing behind them, and the WM-CDT learning run builds the stage 1 that the other
-    learning runs share before any of them asks for it (they would wait at its lock)."""
+    rough single-core figure; a stable sort keeps the order otherwise), then spread so that
+    the two longest start on different workers.
+
+    xdist's load scheduler with ``--maxschedchunk 1`` hands each of the two workers its first
+    two tests at the start (items 0-1 and 2-3) and then keeps one test queued behind the
+    running one, so the order [longest, 3rd, 2nd, 4th, 5th, ...] is the longest-first
+    schedule: the WM-CDT learning run and the README's stage-1 lines run side by side, and the
+    short tests fill in around the long ones. Sorted without the spread, both longest runs sat
+    on one worker, one after the other (the suite took 16 min 17 s on CI). The WM-CDT
+    run also builds the stage 1 that the other learning runs share before they ask for it.
+    Every worker computes the same order (xdist requires it), so nothing here reads the worker
+    count; ``WORKERS`` is the README's ``-n 2``."""
     def order(item):
         slow = item.get_closest_marker("slow")
         return (slow is None, -(slow.kwargs.get("minutes", 0) if slow else 0))
 
     items.sort(key=order)
+    if len(items) >= 2 * WORKERS:
+        longest, rest = items[:WORKERS], items[WORKERS:]
+        spread = [test for k in range(WORKERS) for test in (longest[k], rest[k])]
+        items[:] = spread + rest[WORKERS:]
+
+
+WORKERS = 2
