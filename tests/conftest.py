@@ -39,8 +39,10 @@ def pytest_collection_modifyitems(config, items):
     running one, so the order [longest, 3rd, 2nd, 4th, 5th, ...] is the longest-first
     schedule: the WM-CDT learning run and the README's stage-1 lines run side by side, and the
     short tests fill in around the long ones. Sorted without the spread, both longest runs sat
-    on one worker, one after the other (the suite took 16 min 17 s on CI). The WM-CDT
-    run also builds the stage 1 that the other learning runs share before they ask for it.
+    on one worker, one after the other. Either way the suite takes about its CPU time over the
+    two cores (docs/performance.md, "The test suite"); the spread keeps the tail short when the
+    rest does not fill the other worker. The WM-CDT run also builds the stage 1 that the other
+    learning runs share before they ask for it.
     Every worker computes the same order (xdist requires it), so nothing here reads the worker
     count; ``WORKERS`` is the README's ``-n 2``."""
     def order(item):

@@ -126,10 +126,17 @@ def test_a_sweep_pins_the_runs_root_of_the_command_that_launched_it():
     from wmcdt_cli.launch import pin_environment
 
     env = {"WMCDT_RUNS_ROOT": "/x"}
-    assert pin_environment(["-m", "seed=0,1"], env) == ["-m", "seed=0,1", "runs_root=/x"]
+    assert pin_environment(["-m", "seed=0,1"], env) == ["-m", "seed=0,1", "runs_root='/x'"]
     assert pin_environment(["seed=0"], env) == ["seed=0"]  # one job: it runs in this process
     assert pin_environment(["-m", "runs_root=/y"], env) == ["-m", "runs_root=/y"]
     assert pin_environment(["--multirun", "seed=0,1"], {}) == ["--multirun", "seed=0,1"]
+    # a path with a comma, a space, brackets and a quote stays one value
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    odd = "/tmp/a, b [c] it's"
+    (parsed,) = OverridesParser.create().parse_overrides(
+        pin_environment(["-m"], {"WMCDT_RUNS_ROOT": odd})[1:])
+    assert parsed.value() == odd
 
 
 def test_report_reduces_the_eval_logs(runner, runs_root, tmp_path):

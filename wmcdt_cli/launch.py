@@ -192,9 +192,11 @@ def pin_environment(argv: list[str], environ) -> list[str]:
     sweep's root. Resolved here, every job gets the value of the command that launched it."""
     multirun = bool({"-m", "--multirun"} & set(argv))
     if not multirun or "WMCDT_RUNS_ROOT" not in environ or \
-            any(a.split("=", 1)[0].lstrip("+~") == "runs_root" for a in argv):
+            any(override_key(a) == "runs_root" for a in argv):
         return list(argv)
-    return [*argv, f"runs_root={environ['WMCDT_RUNS_ROOT']}"]
+    # quoted, so that a comma is not a sweep and a space or bracket not grammar
+    path = environ["WMCDT_RUNS_ROOT"].replace("\\", "\\\\").replace("'", "\\'")
+    return [*argv, f"runs_root='{path}'"]
 
 
 def run_hydra(

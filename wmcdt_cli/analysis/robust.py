@@ -207,7 +207,7 @@ def correlation_ci(
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, a.size, size=(reps, a.size))
     rows = ROWWISE.get(statistic)
-    if rows is not None:  # every replicate in one call: the same values, 2,000 calls fewer
+    if rows is not None:  # every replicate in one call (the same values, to rounding)
         replicates = rows(a[idx], b[idx])
     else:
         replicates = np.fromiter((statistic(a[k], b[k]) for k in idx), np.float64, count=reps)
@@ -240,7 +240,7 @@ def spearman_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def kendall_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``kendall_tau`` (tau-b) of each row of two (R, n) arrays, by Knight's O(n log n)
-    algorithm (``_tau_b``, compiled): the same formula as ``scipy.stats.kendalltau``."""
+    algorithm (``analysis._kendall``, compiled): the formula of ``scipy.stats.kendalltau``."""
     from ._kendall import tau_b_of_sorted  # numba: compiled (or loaded) on first use
 
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
@@ -249,9 +249,6 @@ def kendall_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     order = np.lexsort((y, x), axis=-1)
     xs, ys = np.take_along_axis(x, order, -1), np.take_along_axis(y, order, -1)
     return np.clip(tau_b_of_sorted(xs, ys, np.sort(y, axis=-1)), -1.0, 1.0)
-
-
-ROWWISE: dict[Callable, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {}
 
 
 def fit_line(x: ArrayLike, y: ArrayLike) -> tuple[float, float]:
@@ -268,4 +265,6 @@ def fit_line(x: ArrayLike, y: ArrayLike) -> tuple[float, float]:
     return slope, float(b.mean() - slope * a.mean())
 
 
-ROWWISE.update({pearson: pearson_rows, spearman: spearman_rows, kendall_tau: kendall_rows})
+# the statistics ``correlation_ci`` evaluates on every replicate at once
+ROWWISE: dict[Callable, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
+    pearson: pearson_rows, spearman: spearman_rows, kendall_tau: kendall_rows}
