@@ -29,6 +29,9 @@ def pytest_configure(config):
     torch.set_num_threads(1)
 
 
+WORKERS = 2  # the README's `-n 2` (pyproject.toml addopts)
+
+
 def pytest_collection_modifyitems(config, items):
     """Slow tests first, the longest first among them (``@pytest.mark.slow(minutes=M)``, a
     rough single-core figure; a stable sort keeps the order otherwise), then spread so that
@@ -55,5 +58,3 @@ def pytest_collection_modifyitems(config, items):
         spread = [test for k in range(WORKERS) for test in (longest[k], rest[k])]
         items[:] = spread + rest[WORKERS:]
 
-
-WORKERS = 2
