@@ -14,19 +14,8 @@ from numba import njit
 
 
 @njit(cache=True)
-def _tied_pairs(sorted_values: np.ndarray) -> int:
-    total, run = 0, 1
-    for i in range(1, sorted_values.size):
-        if sorted_values[i] == sorted_values[i - 1]:
-            run += 1
-        else:
-            total += run * (run - 1) // 2
-            run = 1
-    return total + run * (run - 1) // 2
-
-
-@njit(cache=True)
-def _jointly_tied_pairs(xs: np.ndarray, ys: np.ndarray) -> int:
+def _tied_pairs(xs: np.ndarray, ys: np.ndarray) -> int:
+    """Pairs tied in both sorted rows at once (pass the same row twice for one row's ties)."""
     total, run = 0, 1
     for i in range(1, xs.size):
         if xs[i] == xs[i - 1] and ys[i] == ys[i - 1]:
@@ -67,11 +56,11 @@ def tau_b_of_sorted(xs: np.ndarray, ys: np.ndarray, y_sorted: np.ndarray) -> np.
     total = n * (n - 1) // 2
     out = np.empty(rows)
     for r in range(rows):
-        x_ties, y_ties = _tied_pairs(xs[r]), _tied_pairs(y_sorted[r])
+        x_ties, y_ties = _tied_pairs(xs[r], xs[r]), _tied_pairs(y_sorted[r], y_sorted[r])
         if x_ties == total or y_ties == total:
             out[r] = np.nan
             continue
-        both = _jointly_tied_pairs(xs[r], ys[r])
+        both = _tied_pairs(xs[r], ys[r])
         numerator = total - x_ties - y_ties + both - 2 * _swaps(ys[r])
         out[r] = numerator / np.sqrt(float(total - x_ties)) / np.sqrt(float(total - y_ties))
     return out
