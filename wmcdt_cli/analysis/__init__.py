@@ -15,7 +15,8 @@ _EXPORTS = {
     "load_logs": "episodes", "FORMATS": "render", "TextTable": "render",
     "parse_formats": "render", "write_table": "render", "ReportResult": "report",
     "write_report": "report", "return_per_kbit": "metrics", "seed_interval": "stats",
-    "summarise": "stats", "print_rich": "tables", "to_csv": "tables", "to_markdown": "tables",
+    "summarise": "stats", "t_interval": "stats",
+    "print_rich": "tables", "to_csv": "tables", "to_markdown": "tables",
 }
 
 
@@ -40,6 +41,7 @@ __all__ = [
     "return_per_kbit",
     "seed_interval",
     "summarise",
+    "t_interval",
     "to_csv",
     "to_markdown",
     "write_report",

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 import polars as pl
+from scipy import stats
 
 from wmcdt_cli.analysis.metrics import return_per_kbit
 from wmcdt_cli.analysis.robust import iqm, stratified_bootstrap_ci
@@ -41,6 +42,24 @@ def seed_interval(values: ArrayLike, level: float = 0.95, reps: int = 2000,
         return float(x[0]), math.nan, math.nan, float(x[0])
     mean, low, high = stratified_bootstrap_ci([x], np.mean, reps, level, seed)
     return mean, low, high, iqm(x)
+
+
+def t_interval(values: ArrayLike, level: float = 0.95) -> tuple[float, float]:
+    """(mean, half-width) of Student's t interval over per-seed values: x̄ ± t_{(1+level)/2,
+    n−1} · s / √n, with s the sample standard deviation (ddof = 1).
+
+    With 3 seeds t₀.₉₇₅,₂ = 4.303, so the half-width is 2.48 s: the interval docs/results.md
+    writes as "mean ± h". The half-width is NaN below two seeds, both NaN for none.
+    """
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level}")
+    if x.size == 0:
+        return math.nan, math.nan
+    if x.size < 2:
+        return float(x[0]), math.nan
+    quantile = float(stats.t.ppf((1.0 + level) / 2.0, x.size - 1))
+    return float(x.mean()), quantile * float(x.std(ddof=1)) / math.sqrt(x.size)
 
 
 def summarise(episodes: pl.DataFrame, level: float = 0.95,
