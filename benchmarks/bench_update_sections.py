@@ -2,7 +2,7 @@
 
     python benchmarks/bench_update_sections.py [--updates 16] [--alpha 1e-3]
         [--set encoder_every=0 --set civ_draws=2 ...] [--twin code_rank=16 ...]
-        [--allocator retain|system]
+        [--allocator retain|system] [--precision fp32|bf16]
 
 The untrained model of ``bench_wmcdt.make_agent`` (default world, civ gate) fills a replay with
 2,000 exploring slots, then runs ``--updates`` updates with the gate and the encoder on their
@@ -30,6 +30,7 @@ import bench_wmcdt  # noqa: E402
 
 from wmcdt_cli.allocator import ALLOCATORS, use_allocator  # noqa: E402
 from wmcdt_cli.channel import make_channel  # noqa: E402
+from wmcdt_cli.control.compute import PRECISIONS, resolve_compute  # noqa: E402
 from wmcdt_cli.loop import EpisodeSpec, run_episode  # noqa: E402
 from wmcdt_cli.methods.wmcdt_learn import WmcdtLearner  # noqa: E402
 from wmcdt_cli.runlog import MemorySink, RunLog  # noqa: E402
@@ -54,10 +55,11 @@ def timed(learner: WmcdtLearner, totals: dict[str, float]) -> None:
         setattr(learner, name, wrapper)
 
 
-def filled_learner(settings: dict, alpha: float, twin: dict | None = None) -> WmcdtLearner:
+def filled_learner(settings: dict, alpha: float, twin: dict | None = None,
+                   precision: str = "fp32") -> WmcdtLearner:
     agent = bench_wmcdt.make_agent(twin=twin)
     agent.params = dataclasses.replace(agent.params, **settings)
-    learner = WmcdtLearner(agent, 0.99, 0)
+    learner = WmcdtLearner(agent, 0.99, 0, resolve_compute("cpu", precision))
     world = WorldParams()
     env = UAVWorldEnv(world, channel=make_channel({"name": "uav_fading"}, world))
     agent.explore, episode = True, 0
@@ -80,13 +82,15 @@ def main() -> None:
                         help="a TwinParams field (e.g. decoder=vector; default the run config's)")
     parser.add_argument("--allocator", choices=ALLOCATORS, default="retain",
                         help="the process's malloc setting (wmcdt_cli/allocator.py)")
+    parser.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                        help="train.precision: bf16 autocasts the update")
     args = parser.parse_args()
     use_allocator(args.allocator)
     torch.set_num_threads(1)
     settings = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     # values typed as Hydra types an override (decoder=code → str, code_rank=16 → int)
     twin = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.twin)}
-    learner = filled_learner(settings, args.alpha, twin)
+    learner = filled_learner(settings, args.alpha, twin, args.precision)
     learner.update()  # the first update allocates; not timed
     totals: dict[str, float] = collections.defaultdict(float)
     timed(learner, totals)
@@ -94,7 +98,7 @@ def main() -> None:
     for _ in range(args.updates):
         learner.update()
     total = time.perf_counter() - start
-    print(f"settings {settings or 'default'}, twin {twin or 'default'}: "
+    print(f"settings {settings or 'default'}, twin {twin or 'default'}, {args.precision}: "
           f"{1e3 * total / args.updates:.1f} ms per update")
     print("| section | ms per update | share |\n|---|---:|---:|")
     for name, seconds in sorted(totals.items(), key=lambda item: -item[1]):
