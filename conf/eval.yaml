@@ -50,7 +50,7 @@ civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true c
   policy: stochastic       # stochastic: the actor's sampling of training | deterministic: its mean (eval)
   draws: 16                # M imagination draws averaged into CIV̂ and myopic VoI
   placebo: true            # a placebo arm per token: slot t's action nudged as far as removing the token moves it
-train:                     # `wmcdt train` (learned methods); WM-CDT at these defaults: ~2.2 h on one idle core (docs/results.md)
+train:                     # `wmcdt train` (learned methods); WM-CDT at these defaults: ~2–3 h of one core (docs/performance.md)
   env_steps: 100000
   eval_every: 10000        # env steps between periodic evaluations (logged as mode=eval)
   eval_episodes: 10        # on env seeds eval.seed_base + i, at the run's budget
