@@ -2,6 +2,7 @@
 
     python benchmarks/vision_ladder.py --run runs/<experiment>/<method>-<selector>/budget=U/seed=s
         [--tokens 0,1,4,8,12,32] [--episodes 100] [--channel ideal] [--out FILE.json]
+        [--references goal_seeker,oracle]
 
 The run's stored ``config.yaml`` is loaded and only three settings change: the selector
 (``random``, or ``all`` for 32), the budget (the header's bits plus 8 bits per token, so that
@@ -62,6 +63,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--channel", default="ideal")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--references", default="goal_seeker,oracle",
+                        help="floor and ceiling rows to play ('' for none: e.g. the second of "
+                             "two processes that split --tokens between two cores)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     base = yaml.safe_load((args.run / "config.yaml").read_text())
@@ -77,7 +81,7 @@ def main() -> None:
                                "channel": channel, "eval.episodes": args.episodes})
         results[f"{k} tokens"] = play(cfg, args.run, args.episodes)
         print(f"{k:>2} tokens: {results[f'{k} tokens']}", flush=True)
-    for method in ("goal_seeker", "oracle"):
+    for method in [m for m in args.references.split(",") if m]:
         cfg = variant(base, **{"method": {"name": method, "label": method}, "channel": channel})
         results[method] = play(cfg, args.run, args.episodes)
         print(f"{method}: {results[method]}", flush=True)
