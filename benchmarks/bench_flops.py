@@ -22,6 +22,7 @@ alone on this core; bf16 the same under ``torch.autocast``. A 100k-env-step run 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import sys
 import time
@@ -32,7 +33,7 @@ import yaml
 from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_update_sections import SECTIONS, filled_learner  # noqa: E402
+from bench_update_sections import SECTIONS, filled_learner, timed  # noqa: E402
 
 from wmcdt_cli.allocator import use_allocator  # noqa: E402
 
@@ -56,22 +57,6 @@ def product_rate(dtype: torch.dtype, repeats: int = 5) -> dict[str, float]:
     return rates
 
 
-def counted(learner, counter: FlopCounterMode, totals: dict[str, float]) -> None:
-    """Wrap each section of ``learner`` so that the FLOPs counted during it add to
-    ``totals[section]`` (inclusive: ``bits_of`` also counts inside ``_control``)."""
-    for name in SECTIONS:
-        inner = getattr(learner, name)
-
-        def wrapper(*args, _inner=inner, _name=name, **kwargs):
-            before = counter.get_total_flops()
-            try:
-                return _inner(*args, **kwargs)
-            finally:
-                totals[_name] = totals.get(_name, 0) + counter.get_total_flops() - before
-
-        setattr(learner, name, wrapper)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=8)
@@ -89,10 +74,10 @@ def main() -> None:
     twin = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.twin)}
     learner = filled_learner(settings, args.alpha, twin, args.precision)
     learner.update()  # the first update allocates
-    sections: dict[str, float] = {}
+    sections: dict[str, float] = collections.defaultdict(float)
     with FlopCounterMode(display=False) as counter:
         originals = {name: getattr(learner, name) for name in SECTIONS}
-        counted(learner, counter, sections)
+        timed(learner, sections, counter.get_total_flops)
         for _ in range(args.updates):
             learner.update()
         for name, method in originals.items():

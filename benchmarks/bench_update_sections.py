@@ -20,6 +20,7 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -40,17 +41,20 @@ SECTIONS = ("batch", "_control", "bits_of", "_task_critic", "_gate", "_on_policy
             "_targets", "_encoder", "_step")
 
 
-def timed(learner: WmcdtLearner, totals: dict[str, float]) -> None:
-    """Wrap each section of ``learner`` so that its wall time adds to ``totals``."""
+def timed(learner: WmcdtLearner, totals: dict[str, float],
+          reading: Callable[[], float] = time.perf_counter) -> None:
+    """Wrap each section of ``learner`` so that the change of ``reading()`` across it (wall
+    seconds by default; e.g. a FLOP counter's total) adds to ``totals`` (inclusive: nested
+    sections count inside their parent too)."""
     for name in SECTIONS:
         inner = getattr(learner, name)
 
         def wrapper(*args, _inner=inner, _name=name, **kwargs):
-            start = time.perf_counter()
+            start = reading()
             try:
                 return _inner(*args, **kwargs)
             finally:
-                totals[_name] += time.perf_counter() - start
+                totals[_name] += reading() - start
 
         setattr(learner, name, wrapper)
 

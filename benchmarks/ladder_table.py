@@ -33,8 +33,7 @@ def budgeted(log: Path, metric: str) -> float:
     if not read.complete or not episodes:
         raise SystemExit(f"{log}: {read.problem or 'no evaluation episodes'}; pass the log "
                          "that `wmcdt eval` (or train.final_eval) wrote")
-    key = "discounted_return" if metric == "discounted_return" else metric
-    return sum(float(e[key]) for e in episodes) / len(episodes)
+    return sum(float(e[metric]) for e in episodes) / len(episodes)
 
 
 def _cell(value: float, metric: str, half: float | None = None) -> str:
