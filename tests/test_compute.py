@@ -3,6 +3,7 @@ agent's model, and (where a GPU is visible) WM-CDT updates on CUDA."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -106,3 +107,25 @@ def test_wmcdt_update_on_the_cpu_in_either_precision(precision):
         metrics.update(learner.update())
     assert all(np.isfinite(v) for v in metrics.values()), metrics
     assert {"selector/bce", "control/imagined_bits", "encoder/loss"} <= set(metrics)
+
+
+def test_the_replay_value_loss_trains_the_critic_on_real_slots_and_is_off_by_default():
+    """Two copies of one learner take one update, with and without the replay value loss:
+    only the critic differs afterwards (the twin and the actor step before it)."""
+    torch.set_num_threads(1)
+    agent, learner = _learner(resolve_compute("cpu", "fp32"))
+    assert learner.p.replay_value_weight == 0.0
+    assert "control/replay_value" not in learner.update()
+    other = copy.deepcopy(learner)
+    learner.p = dataclasses.replace(learner.p, replay_value_weight=0.3)
+    torch.manual_seed(1)  # the same sampling noise in both (torch's global generator)
+    metrics = learner.update()
+    torch.manual_seed(1)
+    assert "control/replay_value" not in other.update()
+    assert np.isfinite(metrics["control/replay_value"]) and metrics["control/replay_value"] > 0
+    assert np.isfinite(metrics["control/replay_return"])
+    def same(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters(), strict=True))
+    assert same(learner.model.twin, other.model.twin)
+    assert same(learner.model.ac.actor, other.model.ac.actor)
+    assert not same(learner.model.ac.critic, other.model.ac.critic)

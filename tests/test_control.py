@@ -18,6 +18,7 @@ from wmcdt_cli.control import (
     discounted_return,
     gaussian_entropy,
     lambda_return,
+    replay_lambda_return,
 )
 from wmcdt_cli.twin import RSSM, TwinParams
 
@@ -78,6 +79,41 @@ def test_lambda_return_termination_cuts_the_bootstrap():
     # a terminal second step: R_1 = r_1, and R_0 = r_0 + γ((1−λ)V_1 + λ r_1)
     out = lambda_return(rewards, values, t64([1.0, 0.0]), gamma, lam)
     assert out.tolist() == pytest.approx([1.0 + 0.5 * (0.3 * 50.0 + 0.7 * 2.0), 2.0])
+
+
+# ---- replay_lambda_return ----------------------------------------------------------------------
+
+def test_replay_returns_inside_one_episode_are_the_imagined_recursion_on_real_slots():
+    """No boundary in the window: R_t = lambda_return(r_{1..T−1}, V_{0..T−1}, c_{1..T−1})."""
+    rewards, values = t64([0.0, 1.0, -2.0, 3.0]), t64([5.0, 4.0, -1.0, 6.0])
+    continues, firsts, gamma, lam = t64([1.0, 1.0, 0.5, 1.0]), t64([1.0, 0, 0, 0]), 0.9, 0.7
+    out, weight = replay_lambda_return(rewards, values, continues, firsts, gamma, lam)
+    expected = lambda_return(rewards[1:], values, continues[1:], gamma, lam)
+    np.testing.assert_allclose(out.numpy(), expected.numpy(), rtol=1e-12)
+    assert weight.tolist() == [1.0, 1.0, 0.5]  # c_t: the first slot's f_0 does not matter
+
+
+def test_replay_returns_stop_at_a_crash_and_restart_in_the_next_episode():
+    """Slots 0–2 end in a crash at 2 (r = −10, c = 0); slot 3 opens the next episode.
+    λ = 1 is the Monte-Carlo return inside the first episode; the terminal slot 2 carries no
+    weight, and its R_2 = V_2 is never used: c_2 = 0 cuts the recursion before it."""
+    rewards, values = t64([0.0, 1.0, -10.0, 0.0, 2.0]), t64([7.0, 7.0, 7.0, 3.0, 4.0])
+    continues, firsts = t64([1.0, 1.0, 0.0, 1.0, 1.0]), t64([1.0, 0, 0, 1.0, 0])
+    gamma = 0.5
+    out, weight = replay_lambda_return(rewards, values, continues, firsts, gamma, 1.0)
+    assert out.tolist() == pytest.approx([1.0 + 0.5 * -10.0, -10.0, 7.0, 2.0 + 0.5 * 4.0])
+    assert weight.tolist() == [1.0, 1.0, 0.0, 1.0]
+
+
+def test_replay_returns_bootstrap_a_time_limit_at_an_episode_boundary():
+    """A truncated slot (c = 1) followed by a first slot: the slot before it bootstraps V."""
+    rewards, values = t64([0.0, 1.0, 5.0]), t64([2.0, 8.0, 9.0])
+    continues, firsts = t64([1.0, 1.0, 1.0]), t64([1.0, 0.0, 1.0])
+    out, weight = replay_lambda_return(rewards, values, continues, firsts, 0.5, 0.3)
+    assert out.tolist() == pytest.approx([1.0 + 0.5 * 8.0, 8.0])
+    assert weight.tolist() == [1.0, 0.0]
+    with pytest.raises(ValueError, match="one shape"):
+        replay_lambda_return(rewards, values[:2], continues, firsts, 0.5, 0.3)
 
 
 def test_lambda_return_rejects_wrong_lengths():

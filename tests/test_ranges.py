@@ -61,6 +61,14 @@ def test_every_numeric_key_of_every_config_option_has_a_range():
     assert [k for k in AUDITED if range_of(k) is None] == []
 
 
+def test_every_default_value_lies_in_its_range():
+    """A new key whose default falls under a family's pattern (``method.*`` counts) with a
+    value outside it would make every run of that config refuse to start."""
+    def admitted(key, value):
+        return all(range_of(key).admits(v) for v in (value if isinstance(value, list) else [value]))
+    assert [(c, k, v) for k, (c, v) in sorted(AUDITED.items()) if not admitted(k, v)] == []
+
+
 @pytest.mark.parametrize(("config", "key", "bad"), list(_cases()))
 def test_a_value_outside_its_range_is_refused(config, key, bad):
     # the check compose_checked runs, on a composed config with the one value changed (one

@@ -32,6 +32,8 @@ method:
   civ_ucb_z: 1.0             # prune a token only when Γ̂ + z·SE ≤ 0 (over-budget drops: lowest Γ̂)
   civ_explore: 0.1           # per gate-batch slot: one token from outside TopM swapped into B⁽⁰⁾
   imagine_starts: 128        # posterior states (of B x L) that start imagined rollouts
+  replay_value_weight: 0.0   # w: the critic also regresses λ-returns of the real replayed slots (DreamerV3's
+                             #   replay value loss, 0.3 there); 0 off, the default until measured here
   grad_clip: 100.0
   price_mode: adaptive       # adaptive: α ← max(0, R̂/(Ĉ+ε)) each stage | fixed: α = price_value
   price_value: 0.0

@@ -10,8 +10,14 @@ from .actor_critic import (
     imagine,
     squashed_entropy,
 )
-from .returns import dinkelbach_price, discounted_return, gae, lambda_return
+from .returns import (
+    dinkelbach_price,
+    discounted_return,
+    gae,
+    lambda_return,
+    replay_lambda_return,
+)
 
 __all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
            "dinkelbach_price", "discounted_return", "gae", "gaussian_entropy", "imagine",
-           "lambda_return", "squashed_entropy"]
+           "lambda_return", "replay_lambda_return", "squashed_entropy"]

@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from ..twin import RSSM, TwinState
-from .returns import lambda_return
+from .returns import lambda_return, replay_lambda_return
 
 # SiLU, not ELU: ELU's expm1 cost 3.6x SiLU per element on CPU, 18 % of an update
 # (docs/performance.md); both are smooth, so the dynamics gradients keep their shape.
@@ -187,6 +187,28 @@ class ImaginationAC(nn.Module):
         if cost is not None:
             metrics["control/imagined_bits"] = cost.mean().item()
         return actor_loss, critic_loss, metrics
+
+    def replay_value_loss(self, feats: Tensor, rewards: Tensor, continues: Tensor,
+                          firsts: Tensor, gamma: float) -> tuple[Tensor, dict[str, float]]:
+        """(critic loss, metrics) on real replayed slots: the critic's squared error to the
+        λ-returns of the real rewards along the window, bootstrapped by the slow critic
+        (``control.replay_lambda_return``; DreamerV3's replay value loss).
+
+        The imagined λ-returns see a crash only where the twin's prior foresees it; these
+        targets hold every real crash, on the posterior states, which have read the tokens.
+        ``feats`` (T, B, F) are the filtered states of the twin's batch; ``rewards`` (T, B)
+        the rewards of the transitions into each slot, already shaped like the imagined ones;
+        ``continues`` and ``firsts`` (T, B).
+        """
+        feats = feats.detach()
+        with torch.no_grad():
+            returns, weight = replay_lambda_return(rewards, self.slow_critic(feats), continues,
+                                                   firsts, gamma, self.params.lam)
+        value = self.critic(feats[:-1])
+        loss = 0.5 * (weight * (value - returns).pow(2)).mean()
+        return loss, {"control/replay_value": loss.item(),
+                      "control/replay_return": float((weight * returns).sum() /
+                                                     weight.sum().clamp(min=1.0))}
 
     @torch.no_grad()
     def update_slow_critic(self) -> None:

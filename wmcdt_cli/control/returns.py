@@ -38,6 +38,33 @@ def lambda_return(rewards: Tensor, values: Tensor, continues: Tensor, gamma: flo
     return torch.stack(out[::-1])
 
 
+def replay_lambda_return(rewards: Tensor, values: Tensor, continues: Tensor, firsts: Tensor,
+                         gamma: float, lam: float) -> tuple[Tensor, Tensor]:
+    """λ-returns along a replayed window of real slots (DreamerV3's replay value loss).
+
+        R_t = r_{t+1} + γ c_{t+1} [(1 − λ) V(s_{t+1}) + λ R_{t+1}],   R_{T−1} = V(s_{T−1})
+
+    the recursion of ``lambda_return`` on the real rewards and continues, except where slot t+1
+    opens another episode (f_{t+1}): there is no transition from t inside the window, so
+    R_t = V(s_t) and the recursion restarts. ``rewards`` (T, ...) r_t, the real reward of the
+    transition into slot t (the replay's r_{t−1} stored at t); ``values`` V(s_t); ``continues``
+    c_t (0 at a terminal slot); ``firsts`` f_t; all (T, ...). Returns R (T−1, ...) for
+    t = 0..T−2 and the weights c_t (1 − f_{t+1}) of the slots whose target holds at least one
+    real transition.
+    """
+    if not rewards.shape == values.shape == continues.shape == firsts.shape:
+        raise ValueError("replay_lambda_return needs rewards, values, continues and firsts of "
+                         "one shape (T, ...)")
+    inside = 1.0 - firsts[1:].to(values.dtype)
+    out, next_return = [], values[-1]
+    for t in reversed(range(rewards.shape[0] - 1)):
+        target = rewards[t + 1] + gamma * continues[t + 1] * (
+            (1 - lam) * values[t + 1] + lam * next_return)
+        next_return = torch.where(inside[t] > 0, target, values[t])
+        out.append(next_return)
+    return torch.stack(out[::-1]), continues[:-1] * inside
+
+
 def dinkelbach_price(discounted_returns, discounted_bits, eps: float = 1e-6) -> float:
     """α ← max(0, R̂ / (Ĉ + ε)) (paper Sec. IV-D, Theorem 1) from the latest real episodes:
     ``discounted_returns`` Σ γ^t r_t and ``discounted_bits`` Σ γ^t ℓ(c_t) (bits), one per

@@ -53,6 +53,7 @@ class WmcdtParams:
     civ_ucb_z: float = 1.0  # prune a token only when Γ̂ + z·SE(Γ̂) ≤ 0 (budget drops: argmin)
     civ_explore: float = 0.1  # per gate-batch slot: one token from outside TopM put in B⁽⁰⁾
     imagine_starts: int = 128  # posterior states (of B × L) that start imagined rollouts
+    replay_value_weight: float = 0.0  # w of the critic's loss on real replayed λ-returns (0: off)
     grad_clip: float = 100.0
     price_mode: str = "adaptive"  # adaptive: Dinkelbach α each stage; fixed: α = price_value
     price_value: float = 0.0
@@ -78,6 +79,8 @@ class WmcdtParams:
         if self.civ_value not in ("task", "shaped"):
             raise ValueError(f"civ_value must be task or shaped, got {self.civ_value!r}")
         gate_start(self.gate_start_steps, self.gate_start_fraction, 0)  # its checks, early
+        if self.replay_value_weight < 0:
+            raise ValueError("method wmcdt needs replay_value_weight >= 0")
         if self.civ_draws < 1 or self.civ_ucb_z < 0 or not 0 <= self.civ_explore <= 1:
             raise ValueError("method wmcdt needs civ_draws >= 1, civ_ucb_z >= 0 and "
                              "civ_explore in [0, 1]")

@@ -252,11 +252,27 @@ class WmcdtLearner:
             actor_loss, critic_loss, metrics = ac.losses(
                 twin, start, cont, self.gamma, float(self.model.alpha), self.bits_of, rollout)
         self._step("actor", actor_loss, ac.actor)
+        if self.p.replay_value_weight:
+            replay_loss, replay_metrics = self._replay_value(states, batch)
+            critic_loss = critic_loss + self.p.replay_value_weight * replay_loss
+            metrics.update(replay_metrics)
         self._step("critic", critic_loss, ac.critic)
         ac.update_slow_critic()
         if self.p.civ_bootstrap and self.p.civ_value == "task":
             metrics.update(self._task_critic(rollout))
         return metrics
+
+    def _replay_value(self, states, batch) -> tuple[Tensor, dict[str, float]]:
+        """The critic's loss on the batch's real slots, on the reward it is the critic of:
+        r − α ℓ, with ℓ what the current selector would send there (as in imagination)."""
+        feats = torch.stack([s.features() for s in states]).detach()  # (L, B, F)
+        reward = batch["reward_in"].transpose(0, 1).float()
+        alpha = float(self.model.alpha)
+        if alpha != 0:
+            with torch.no_grad():
+                reward = reward - alpha * self.bits_of(feats).float()
+        return self.model.ac.replay_value_loss(feats, reward, batch["cont"].transpose(0, 1),
+                                               batch["first"].transpose(0, 1), self.gamma)
 
     def _task_critic(self, rollout: dict) -> dict[str, float]:
         """V_task on the λ-returns (paper eq. lambda-return) of the twin's task reward r̂ over the
