@@ -20,10 +20,10 @@ import json
 import sys
 from pathlib import Path
 
+from ladder_table import eval_log  # the same refusal of a truncated or episode-less log
 from omegaconf import OmegaConf
 
 from wmcdt_cli.analysis.failures import collision_rows, failure_summary, flight_profile
-from wmcdt_cli.runlog import read_topics
 
 LIMITS = ("uav_radius_m", "z_max_m", "max_forward_mps", "max_vertical_mps")
 COLUMNS = [("success", "success", "%"), ("collisions", "collisions", "n"),
@@ -44,19 +44,15 @@ def world_limits(log: Path) -> dict[str, float]:
 
 
 def reduce_log(log: Path) -> dict:
-    read = read_topics(log, ["/scene", "/step", "/episode"])
-    episodes = [e for e in read.records["/episode"] if e.get("mode", "eval") == "eval"]
-    if not read.complete or not episodes:
-        raise SystemExit(f"{log}: {read.problem or 'no evaluation episodes'}; pass the log "
-                         "that `wmcdt eval` (or train.final_eval) wrote")
-    if len(read.records["/scene"]) != len(episodes):
-        raise SystemExit(f"{log}: {len(read.records['/scene'])} scenes for {len(episodes)} "
+    records, episodes = eval_log(log, ("/scene", "/step"))
+    if len(records["/scene"]) != len(episodes):
+        raise SystemExit(f"{log}: {len(records['/scene'])} scenes for {len(episodes)} "
                          "episodes; the log must hold one /scene per episode")
     limits = world_limits(log)
-    rows = collision_rows(read.records["/scene"], read.records["/step"], episodes, limits)
+    rows = collision_rows(records["/scene"], records["/step"], episodes, limits)
     summary = failure_summary(rows, len(episodes))
     summary["success"] = sum(bool(e["success"]) for e in episodes) / len(episodes)
-    summary.update(flight_profile(read.records["/step"], limits["max_forward_mps"],
+    summary.update(flight_profile(records["/step"], limits["max_forward_mps"],
                                   limits["max_vertical_mps"]))
     return {"summary": summary, "collisions": rows}
 

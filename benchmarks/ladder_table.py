@@ -26,13 +26,20 @@ REFERENCES = ("goal_seeker", "oracle")
 PERCENT = {"success", "collision"}
 
 
-def budgeted(log: Path, metric: str) -> float:
-    """The mean of ``metric`` over the evaluation episodes of one ``eval-budget=<U>.mcap``."""
-    read = read_topics(log, ["/episode"])
+def eval_log(log: Path, topics: tuple[str, ...] = ()) -> tuple[dict, list[dict]]:
+    """(records of ``topics``, the evaluation episodes) of one complete ``eval-budget=<U>.mcap``;
+    a truncated log or one without evaluation episodes is named and refused."""
+    read = read_topics(log, ["/episode", *topics])
     episodes = [e for e in read.records["/episode"] if e.get("mode", "eval") == "eval"]
     if not read.complete or not episodes:
         raise SystemExit(f"{log}: {read.problem or 'no evaluation episodes'}; pass the log "
                          "that `wmcdt eval` (or train.final_eval) wrote")
+    return read.records, episodes
+
+
+def budgeted(log: Path, metric: str) -> float:
+    """The mean of ``metric`` over the evaluation episodes of one ``eval-budget=<U>.mcap``."""
+    _, episodes = eval_log(log)
     return sum(float(e[metric]) for e in episodes) / len(episodes)
 
 

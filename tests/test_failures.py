@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +90,10 @@ def test_rows_summary_and_profile_of_a_hand_made_log():
 
 
 def _failure_modes():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "failure_modes.py"
+    folder = Path(__file__).resolve().parents[1] / "benchmarks"
+    if str(folder) not in sys.path:  # the script imports its sibling ladder_table
+        sys.path.insert(0, str(folder))
+    path = folder / "failure_modes.py"
     spec = importlib.util.spec_from_file_location("failure_modes", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
