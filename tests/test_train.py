@@ -192,6 +192,28 @@ def test_measurement_settings_do_not_change_what_a_run_directory_is(tmp_path):
         check_run_dir(tmp_path, other, force=False)
 
 
+def test_a_run_stored_before_a_key_was_added_matches_only_the_value_of_the_older_code(
+        tmp_path):
+    """An older config.yaml lacking ``method.replay_value_weight`` is the same run as one that
+    holds 0 (the code before the key), and a different one at any other weight."""
+    from omegaconf import OmegaConf
+
+    from wmcdt_cli.errors import UserError
+    from wmcdt_cli.launch import compose_checked
+    from wmcdt_cli.runs import ADDED_KEYS, check_run_dir
+
+    (tmp_path / "config.yaml").write_text("seed: 0\nmethod: {name: wmcdt, lr: 0.001}\n")
+    old = {"seed": 0, "method": {"name": "wmcdt", "lr": 0.001}}
+    check_run_dir(tmp_path, OmegaConf.create(
+        {**old, "method": {**old["method"], "replay_value_weight": 0.0}}), force=False)
+    with pytest.raises(UserError, match=r"method.replay_value_weight: 0.0 -> 0.3"):
+        check_run_dir(tmp_path, OmegaConf.create(
+            {**old, "method": {**old["method"], "replay_value_weight": 0.3}}), force=False)
+    cfg = compose_checked("eval", ["method=wmcdt"])[0]
+    for key in ADDED_KEYS:  # each names a key the configuration has
+        assert OmegaConf.select(cfg, key) is not None, key
+
+
 def test_a_run_of_the_film_interface_is_not_reused_by_the_honest_one(runner, runs_root):
     """A run directory trained on the FiLM interface is refused, not evaluated or resumed, by
     the same command on the honest interface (image-only codes, a GPS header)."""

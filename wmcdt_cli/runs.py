@@ -20,6 +20,11 @@ from .errors import UserError
 # run is measured, so a changed civ-corr default must not orphan the runs trained before it).
 VOLATILE_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir",
                  "runs_root", "scale_name", "train")
+# Keys added to the configuration since runs were stored without them, each with the value that
+# reproduces the code from before it: an older config.yaml that lacks one matches a new config
+# holding that value, and no other. A key whose default changes what a run does is never listed
+# here: the runs stored before it are a different configuration.
+ADDED_KEYS = {"method.replay_value_weight": 0.0}
 
 
 def stored_identity(cfg: dict) -> dict:
@@ -139,7 +144,8 @@ def _first_difference(old, new, prefix: str = "") -> str | None:
         # A component's ``name`` first: "channel.name: 'uav_fading' -> 'fixed_per'" says more
         # than the first parameter the two components do not share.
         for key in sorted(set(old) | set(new), key=lambda k: (k != "name", k)):
-            found = _first_difference(old.get(key), new.get(key), f"{prefix}{key}.")
+            before = old.get(key, ADDED_KEYS.get(f"{prefix}{key}"))
+            found = _first_difference(before, new.get(key), f"{prefix}{key}.")
             if found:
                 return found
         return None
