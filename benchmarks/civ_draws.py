@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from wmcdt_cli.control.compute import as_numpy
 from wmcdt_cli.launch import compose_checked
-from wmcdt_cli.methods.wmcdt_learn import as_numpy
 from wmcdt_cli.selection import fit_budget_many, twin_returns
 from wmcdt_cli.selection.civ import _leave_one_out
 from wmcdt_cli.train import Trainer

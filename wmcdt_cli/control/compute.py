@@ -75,5 +75,22 @@ def adam(params, lr: float, **kwargs) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True, **kwargs)
 
 
-__all__ = ["CPU", "DEVICES", "PRECISIONS", "Compute", "adam", "learner_model",
-           "resolve_compute", "sync"]
+@contextlib.contextmanager
+def frozen(module: nn.Module):
+    """Gradients flow through ``module`` to its inputs but not into its parameters."""
+    flags = [p.requires_grad for p in module.parameters()]
+    module.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(module.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
+
+
+def as_numpy(x: Tensor) -> np.ndarray:
+    """A learner tensor on the host in fp32 (it may be on a GPU, or bf16 under autocast)."""
+    return x.detach().float().cpu().numpy()
+
+
+__all__ = ["CPU", "DEVICES", "PRECISIONS", "Compute", "adam", "as_numpy", "frozen",
+           "learner_model", "resolve_compute", "sync"]
