@@ -39,6 +39,17 @@ eval:
   # Evaluate the trained controller with another selector than the one it was trained with
   # (e.g. eval.selector=random); the log is then eval-budget=<U>-selector=<name>.mcap.
   selector: null
+  # Decision-time planning (WM-CDT only; control/planning.py, docs/wmcdt.md): each evaluation
+  # slot's action is MPPI over the twin's imagined task returns instead of the actor's mean.
+  # samples=0 is off; with samples=N the log is eval-budget=<U>[-selector=<name>]-plan=<N>.mcap.
+  plan:
+    samples: 0             # action sequences per round (TD-MPC2: 512)
+    policy_samples: 16     # of them, sampled rollouts of the actor
+    elites: 32             # the best, refitted to (weights exp(temperature * (G - max G)))
+    iterations: 4          # rounds of refitting
+    temperature: 0.5       # per unit of imagined return
+    init_std: 0.5          # the first round's spread around the actor's own rollout, in action units
+    min_std: 0.05
 civ:                       # `wmcdt civ-corr` (docs/civ.md): CIV̂ vs the true counterfactual gain
   states: 30               # N decision slots, sampled from eval episodes (env seeds eval.seed_base + i)
   replicates: 128          # K random futures per (slot, token), shared by the arms; 128: what the closed-loop gain's reliability asks (docs/civ.md, "Choosing K and M")

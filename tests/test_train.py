@@ -110,6 +110,29 @@ def test_eval_uses_the_trained_weights(trained):
     assert log.records["/episode"][0]["selector"] == "random"
 
 
+def test_eval_with_planning_writes_its_own_log_and_repeats_itself(trained):
+    """``eval.plan.samples=N``: the trained WM-CDT acts by MPPI over its twin, into
+    eval-budget=96-plan=N.mcap beside the actor's log; the same command plays the same
+    episodes again; a method without a twin is refused in one line."""
+    runner, root, _ = trained
+    plan = ["eval.plan.samples=16", "eval.plan.policy_samples=2", "eval.plan.elites=4",
+            "eval.plan.iterations=2"]
+    logs = []
+    for force in ([], ["--force"]):
+        result = invoke(runner, "eval", "--budget", "96", "--episodes", "2", *force,
+                        "method=wmcdt", *TINY, *plan)
+        assert result.exit_code == 0, result.output
+        log = read_topics(root / RUN / "eval-budget=96-plan=16.mcap", ["/episode", "/step"])
+        logs.append([(s["action"], s["bits"]) for s in log.records["/step"]])
+    assert logs[0] == logs[1] and logs[0]
+    assert invoke(runner, "eval", "--budget", "96", "--episodes", "2", "method=wmcdt",
+                  *TINY).exit_code == 0  # the actor's own (a no-op where already played)
+    actor = read_topics(root / RUN / "eval-budget=96.mcap", ["/step"]).records["/step"]
+    assert [s["action"] for s in actor[:3]] != [a for a, _ in logs[0][:3]]
+    assert_one_line_error(invoke(runner, "eval", "--budget", "96", "method=goal_seeker",
+                                 "eval.plan.samples=16"), "only method=wmcdt plans")
+
+
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_training_is_deterministic(tmp_path, runner, monkeypatch, precision):
     """Same config and seed → the same logs, with every update path (twin, imagination, gate

@@ -49,9 +49,16 @@ class EvalResult:
     reused: bool = False  # the same evaluation was already complete on disk
 
 
-def eval_log_name(budget: int, selector: str | None = None) -> str:
-    return f"eval-budget={budget}.mcap" if not selector else \
-        f"eval-budget={budget}-selector={selector}.mcap"
+def eval_log_name(budget: int, selector: str | None = None, plan_samples: int = 0) -> str:
+    selected = f"-selector={selector}" if selector else ""
+    planned = f"-plan={plan_samples}" if plan_samples else ""
+    return f"eval-budget={budget}{selected}{planned}.mcap"
+
+
+def eval_log_of(cfg: DictConfig) -> str:
+    """The eval log's file name for ``cfg``: its budget, ``eval.selector`` and planning."""
+    plan = cfg.eval.get("plan") or {}
+    return eval_log_name(int(cfg.budget), cfg.eval.selector, int(plan.get("samples", 0)))
 
 
 def package_versions() -> dict[str, str]:
@@ -81,12 +88,25 @@ def build_components(cfg: DictConfig, run_dir: Path | None = None):
             world=plain(cfg.world), encoder=plain(cfg.encoder), pretrain=plain(cfg.pretrain),
             selector=_eval_selector(cfg), budget=int(cfg.budget), seed=int(cfg.seed),
             gamma=float(cfg.gamma), runs_root=Path(cfg.runs_root), coding=str(cfg.tokens.coding),
-            header=str(cfg.tokens.get("header", "none")), twin=plain(cfg.twin), run_dir=run_dir)
+            header=str(cfg.tokens.get("header", "none")), twin=plain(cfg.twin), run_dir=run_dir,
+            plan=_eval_plan(cfg))
         agent = make_agent(plain(cfg.method), world, context)
         channel = make_channel(plain(cfg.channel), world)
     except (ValueError, TypeError) as exc:
         raise UserError(f"invalid configuration: {exc}") from exc
     return world, agent, channel
+
+
+def _eval_plan(cfg: DictConfig) -> dict | None:
+    """``eval.plan`` where it plans (samples > 0); only a method with a twin can."""
+    plan = OmegaConf.to_container(cfg.eval.plan, resolve=True) if "eval" in cfg and \
+        cfg.eval.get("plan") else None
+    if not plan or not plan.get("samples"):
+        return None
+    if cfg.method.name != "wmcdt":
+        raise ValueError(f"eval.plan.samples={plan['samples']}: only method=wmcdt plans (over "
+                         f"its twin); give eval.plan.samples=0 for {cfg.method.name}")
+    return plan
 
 
 def _eval_selector(cfg: DictConfig) -> dict:
@@ -134,7 +154,7 @@ def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
     Re-running a finished evaluation is a no-op, so a sweep or the quickstart can be repeated;
     ``--force`` replaces the log instead.
     """
-    final = run_dir / eval_log_name(int(cfg.budget), cfg.eval.selector)
+    final = run_dir / eval_log_of(cfg)
     if cfg.force or not final.exists():
         return None
     log = read_topics(final, ["/episode"])
@@ -149,7 +169,7 @@ def set_aside_killed(cfg: DictConfig, run_dir: Path, log=print) -> Path | None:
     """Rename an incomplete eval log of ``cfg`` (a killed or failed evaluation) to a numbered
     ``.stale-<k>`` beside it and return the new path. For ``train.final_eval``: the command that
     was killed, run again, evaluates again instead of refusing the log it left."""
-    final = run_dir / eval_log_name(int(cfg.budget), cfg.eval.selector)
+    final = run_dir / eval_log_of(cfg)
     if cfg.force or not final.exists() or read_topics(final, ["/episode"]).complete:
         return None
     moved = set_aside_numbered(final, "stale")
@@ -170,7 +190,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
     if done is not None:
         return done
     agent.prepare(log=log)
-    final = run_dir / eval_log_name(int(cfg.budget), cfg.eval.selector)
+    final = run_dir / eval_log_of(cfg)
     path = final.with_name(final.name + ".partial") if final.exists() else final
     episodes: list[dict[str, Any]] = []
 

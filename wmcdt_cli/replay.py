@@ -53,7 +53,7 @@ class Frame:
 def resolve_log(run: Path | None, log: Path | None, compose) -> Path:
     """The log ``wmcdt replay`` reads: ``--log``, else ``--run``'s, else that of the config
     ``compose()`` returns (the command's overrides)."""
-    from .evaluate import eval_log_name
+    from .evaluate import eval_log_of
 
     if log is not None:
         if not log.is_file():
@@ -64,7 +64,7 @@ def resolve_log(run: Path | None, log: Path | None, compose) -> Path:
             raise UserError(f"--run {run} does not exist; pass an existing run directory")
         return find_eval_log(run)
     cfg = compose()
-    path = Path(cfg.run_dir) / eval_log_name(int(cfg.budget), cfg.eval.selector)
+    path = Path(cfg.run_dir) / eval_log_of(cfg)
     if not path.is_file():
         raise UserError(f"{path} does not exist; run `wmcdt eval` with these overrides first, "
                         "or pass --run DIR")

@@ -30,10 +30,22 @@ class PretrainSchema:
 
 
 @dataclass
+class PlanSchema:  # control.planning.PlanParams
+    samples: int = 0
+    policy_samples: int = 16
+    elites: int = 32
+    iterations: int = 4
+    temperature: float = 0.5
+    init_std: float = 0.5
+    min_std: float = 0.05
+
+
+@dataclass
 class EvalLoopSchema:
     episodes: int = 20
     seed_base: int = 1_000_000
     selector: str | None = None
+    plan: PlanSchema = field(default_factory=PlanSchema)
 
 
 @dataclass

@@ -28,6 +28,7 @@ class MethodContext:
     header: str = "none"  # ``tokens.header``: the packet header's fields (semantics.HEADERS)
     twin: dict | None = None  # the digital twin's slice, for methods that learn one
     run_dir: Path | None = None  # where a learned method keeps its checkpoints
+    plan: dict | None = None  # ``eval.plan``: decision-time planning over a twin (control.plan)
 
 
 @dataclass(frozen=True)

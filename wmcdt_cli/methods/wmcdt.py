@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from ..control import ControlParams, Critic, ImaginationAC
+from ..control.planning import PlanParams, plan
 from ..selection import Gate, max_tokens
 from ..semantics import SemanticEncoder
 from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
@@ -150,6 +151,7 @@ class WmcdtAgent(LearnedTokenAgent):
 
     def __init__(self, world, context: MethodContext | None = None, **params):
         self.twin_params = twin_params_from_dict((context.twin if context else None) or {})
+        self.plan = PlanParams(**((context.plan if context else None) or {}))
         super().__init__(world, context, **params)
 
     def new_model(self, encoder: SemanticEncoder) -> WmcdtModel:
@@ -188,11 +190,24 @@ class WmcdtAgent(LearnedTokenAgent):
         if self.explore:
             action, _ = self.model.ac.actor.action(feat, torch.randn(b, 3,
                                                                      generator=self.generator))
+        elif self.plan.samples:
+            action = self._planned(belief, states)
         else:
             action, _ = self.model.ac.actor.action(feat, deterministic=True)
         out = [{**s, "twin": TwinState(belief.h[i:i + 1], belief.u[i:i + 1]),
                 "action": action[i:i + 1]} for i, s in enumerate(states)]
         return out, [a.numpy().astype(np.float32) for a in action]
+
+
+    def _planned(self, belief: TwinState, states: list[dict]) -> torch.Tensor:
+        """Evaluation with ``eval.plan.samples`` > 0: MPPI over the twin (``control.planning``)
+        on the task return, bootstrapped with the task critic where one is trained."""
+        m, p, q = self.model, self.params, self.plan
+        value = m.task_critic if p.civ_bootstrap and p.civ_value == "task" else m.ac.critic
+        shape = (q.iterations, q.samples, p.horizon, m.twin.action_dim)
+        noise = torch.from_numpy(np.stack([s["rng"].standard_normal(shape, np.float32)
+                                           for s in states]))
+        return plan(m.twin, m.ac.actor, value, belief, p.horizon, self.context.gamma, q, noise)
 
 
 def selector_bits(agent: WmcdtAgent):
