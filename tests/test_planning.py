@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from wmcdt_cli.control.planning import PlanParams, plan, sequence_returns
+from wmcdt_cli.control import PlanParams, plan, sequence_returns
 from wmcdt_cli.twin import TwinState
 
 

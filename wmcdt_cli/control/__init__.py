@@ -1,4 +1,5 @@
-"""Control in imagination (DESIGN 3.5, paper Sec. IV-D): returns, actor-critic, price."""
+"""Control in imagination (DESIGN 3.5, paper Sec. IV-D): returns, actor-critic, price, and
+planning over the twin at evaluation."""
 
 from .actor_critic import (
     Actor,
@@ -10,6 +11,7 @@ from .actor_critic import (
     imagine,
     squashed_entropy,
 )
+from .planning import PlanParams, plan, sequence_returns
 from .returns import (
     dinkelbach_price,
     discounted_return,
@@ -18,6 +20,7 @@ from .returns import (
     replay_lambda_return,
 )
 
-__all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "ReturnScale",
+__all__ = ["Actor", "ControlParams", "Critic", "ImaginationAC", "PlanParams", "ReturnScale",
            "dinkelbach_price", "discounted_return", "gae", "gaussian_entropy", "imagine",
-           "lambda_return", "replay_lambda_return", "squashed_entropy"]
+           "lambda_return", "plan", "replay_lambda_return", "sequence_returns",
+           "squashed_entropy"]

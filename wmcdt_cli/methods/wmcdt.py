@@ -16,8 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..control import ControlParams, Critic, ImaginationAC
-from ..control.planning import PlanParams, plan
+from ..control import ControlParams, Critic, ImaginationAC, PlanParams, plan
 from ..selection import Gate, max_tokens
 from ..semantics import SemanticEncoder
 from ..twin import RSSM, TwinParams, TwinState, twin_params_from_dict
