@@ -61,11 +61,13 @@ def sequence_returns(twin: RSSM, value: nn.Module, start: TwinState, actions: Te
     for action in actions:
         state = twin.imagine_step(state, action, zeros)
         feats.append(state.features())
-    feats = torch.stack(feats)
-    after = feats[1:]
+    after = torch.stack(feats[1:])
     reward = twin.reward(after).float()
     cont = torch.sigmoid(twin.continue_logit(after).float())
-    return lambda_return(reward, value(feats).float(), cont, gamma, 1.0)[0]
+    # at λ = 1 only V(s_H) enters the return: the critic runs on the last state alone
+    values = reward.new_zeros((len(feats), *reward.shape[1:]))
+    values[-1] = value(feats[-1]).float()
+    return lambda_return(reward, values, cont, gamma, 1.0)[0]
 
 
 def plan(twin: RSSM, actor: Actor, value: nn.Module, start: TwinState, horizon: int,
