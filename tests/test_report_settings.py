@@ -83,6 +83,8 @@ def test_group_keys_are_compared_within_the_same_option():
     # two methods' own hyper-parameters are not settings (the method column tells them apart)
     assert differing_settings([config(), config("method=bc")]) == []
     assert differing_settings([config("eval.selector=random"), config()]) == ["eval.selector"]
+    planned = config("method=wmcdt", "eval.plan.samples=256")  # a planned eval: its own row
+    assert differing_settings([planned, config("method=wmcdt")]) == ["eval.plan.samples"]
     assert flatten({"a": {"b": [1, 2], "c": None, "d": "x"}}) == {
         "a.b": "[1, 2]", "a.c": "null", "a.d": "x"}
 
