@@ -134,7 +134,8 @@ def selector_masks(encoder, data, codes, kind: str, tokens: int, seed: int) -> n
     """(F, N) 0/1 masks of the ``tokens`` tokens that selector ``kind`` sends per frame."""
     from wmcdt_cli.methods.bc import token_scores
 
-    selector = selector_from_dict({"name": kind})
+    selector = selector_from_dict({"name": kind},
+                                  (encoder.params.grid_rows, encoder.params.grid_cols))
     n, bits = codes.shape[1], encoder.params.code_bits
     lengths, rng = np.full(n, bits, np.int64), np.random.default_rng([seed, 0x5E1])
     scores = None

@@ -112,6 +112,19 @@ def test_fixed_topk_takes_its_positions_in_order():
     assert set(np.flatnonzero(centre)) == {11, 12, 19, 20}  # the 4 patches around the centre
 
 
+def test_fixed_topk_follows_the_encoders_grid_unless_told_otherwise():
+    from wmcdt_cli.methods.base import token_grid
+    from wmcdt_cli.selection import selector_from_dict
+
+    strips = selector_from_dict({"name": "fixed_topk"}, token_grid({"grid_rows": 1,
+                                                                    "grid_cols": 32}))
+    centre = strips.select(np.full(N, 8), 32, None)
+    assert set(np.flatnonzero(centre)) == {14, 15, 16, 17}  # the 4 strips around the centre
+    own = selector_from_dict({"name": "fixed_topk", "grid_rows": 4, "grid_cols": 8}, (1, 32))
+    assert (own.grid_rows, own.grid_cols) == (4, 8)
+    assert (selector_from_dict({"name": "random"}, token_grid({})).grid_rows) == 4
+
+
 def test_score_selectors_take_the_highest_scores():
     scores = np.arange(N, dtype=float)
     mask = Selector("saliency_topk").select(np.full(N, 8), 40, None, scores=scores)

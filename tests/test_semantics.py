@@ -423,3 +423,61 @@ def test_a_context_free_encoder_keeps_the_artifact_key_of_older_configs():
 
     assert key({**old, "context_rows": 0, "context_cols": 0}) == key(old)
     assert key({**old, "context_rows": 3, "context_cols": 0}) != key(old)
+
+
+# ---- column strips: non-square patches --------------------------------------------------------
+
+STRIPS = dict(grid_rows=1, grid_cols=32, cnn_patch_sizes=((4, 2), (8, 1)))
+
+
+def test_a_strip_token_reads_exactly_its_two_image_columns():
+    """With ``cnn_patch_sizes=[[4,2],[8,1]]`` on a 1 × 32 grid, token n is a function of image
+    columns 2n and 2n + 1 over the full height, and of nothing else."""
+    torch.manual_seed(0)
+    encoder = SemanticEncoder(EncoderParams(**STRIPS))
+    assert encoder.params.token_patch_px == (32, 2)
+    image = torch.randint(0, 256, (1, 32, 64, 3), dtype=torch.uint8)
+    proprio = torch.zeros(1, 7)
+    base = encoder.encode(image, proprio)
+    for column, row in [(0, 31), (13, 0), (63, 17)]:
+        changed = image.clone()
+        changed[0, row, column] = 255 - changed[0, row, column]
+        moved = (encoder.encode(changed, proprio) - base).abs().amax(-1)[0] > 1e-6
+        np.testing.assert_array_equal(moved.numpy(), np.arange(32) == column // 2)
+
+
+def test_space_to_depth_with_rectangular_cells_round_trips():
+    from wmcdt_cli.semantics.encoder import depth_to_space, space_to_depth
+
+    x = torch.arange(2 * 8 * 6 * 3, dtype=torch.float32).reshape(2, 8, 6, 3)
+    cells = space_to_depth(x, (4, 2))
+    assert cells.shape == (2, 2, 3, 24)
+    # Cell (1, 2) holds rows 4..7 and columns 4..5, flattened as (row, col, channel).
+    np.testing.assert_array_equal(cells[0, 1, 2].numpy(), x[0, 4:8, 4:6].reshape(-1).numpy())
+    np.testing.assert_array_equal(depth_to_space(cells, (4, 2), 3).numpy(), x.numpy())
+
+
+def test_patch_shapes_must_tile_the_image_and_be_pairs():
+    for bad in [((4, 2), (4, 1)), ((4, 2, 1), (8, 1)), ((4, 0), (8, 1))]:
+        with pytest.raises(ValueError, match="cnn_patch_sizes"):
+            EncoderParams(**{**STRIPS, "cnn_patch_sizes": bad})
+    assert EncoderParams(**{**STRIPS, "variant": "reconstruction"}).token_patch_px == (32, 2)
+
+
+def test_the_strips_preset_composes_to_a_valid_encoder_with_its_own_artifact_key():
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+
+    with initialize_config_module("wmcdt_cli.conf", version_base="1.3"):
+        strips = compose("eval", overrides=["encoder=strips"])
+        default = compose("eval")
+    params = encoder_params_from_dict(strips.encoder)
+    assert (params.grid_rows, params.grid_cols, params.token_patch_px) == (1, 32, (32, 2))
+
+    def key(cfg):
+        return artifact_key(encoder_identity({}, OmegaConf.to_container(cfg.encoder), {}, 0, 0.99))
+
+    assert key(strips) != key(default)

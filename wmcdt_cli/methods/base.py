@@ -31,6 +31,11 @@ class MethodContext:
     plan: dict | None = None  # ``eval.plan``: decision-time planning over a twin (control.plan)
 
 
+def token_grid(encoder: dict) -> tuple[int, int]:
+    """(rows, cols) of the token grid an ``encoder`` config slice describes (4 × 8 by default)."""
+    return int(encoder.get("grid_rows", 4)), int(encoder.get("grid_cols", 8))
+
+
 @dataclass(frozen=True)
 class Packet:
     """One slot's semantic packet: the 0/1 ``mask`` of token positions sent, the 8-bit

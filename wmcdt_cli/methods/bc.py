@@ -44,7 +44,7 @@ from ..semantics import (
     saliency,
 )
 from ..world import UAVWorldEnv
-from .base import MethodContext, Packet, fixed_token_lengths
+from .base import MethodContext, Packet, fixed_token_lengths, token_grid
 from .oracle import OracleAgent, ReplanningOracle
 
 
@@ -133,7 +133,7 @@ class BcAgent:
         self.params = BcParams(**{k: tuple(v) if isinstance(v, list) else v
                                   for k, v in params.items()})
         self.world, self.context = world, context
-        self.selector = selector_from_dict(context.selector)
+        self.selector = selector_from_dict(context.selector, token_grid(context.encoder))
         self.selector_name = self.selector.kind
         if self.selector.learned:
             raise ValueError(f"selector {self.selector.kind} is a learned gate; use it with "

@@ -21,7 +21,7 @@ from ..semantics import (
     header_features,
     header_params,
 )
-from .base import MethodContext, Packet, fixed_token_lengths
+from .base import MethodContext, Packet, fixed_token_lengths, token_grid
 
 CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
 
@@ -112,7 +112,7 @@ class LearnedTokenAgent:
                              "budget)")
         self.params = params_from_dict(self.params_type, self.name, params)
         self.world, self.context = world, context
-        self.selector = selector_from_dict(context.selector)
+        self.selector = selector_from_dict(context.selector, token_grid(context.encoder))
         self.selector_name = self.selector.kind
         self._check_selector()
         self.fixed = fixed_token_lengths(context, self.selector)

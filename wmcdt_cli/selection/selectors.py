@@ -33,7 +33,7 @@ class Selector:
     baselines' policy-gradient gate).
 
     ``positions`` (fixed_topk): token positions in priority order; empty = centre-out order of
-    the 4 × 8 patch grid. ``needs``: the score this selector ranks by, if any.
+    the encoder's token grid (4 × 8 by default). ``needs``: the score this selector ranks by, if any.
     """
 
     kind: str = "random"
@@ -96,11 +96,16 @@ class Selector:
         return fit_budget(priority, lengths, budget_bits, header_bits)
 
 
-def selector_from_dict(config: dict) -> Selector:
+def selector_from_dict(config: dict, grid: tuple[int, int] | None = None) -> Selector:
+    """The selector of a ``selector`` config slice; ``grid``: the encoder's (rows, cols) token
+    grid, which ``fixed_topk``'s centre-out order follows unless the slice sets its own."""
     params = {k: v for k, v in config.items() if k != "name"}
     unknown = sorted(set(params) - {"positions", "grid_rows", "grid_cols"})
     if unknown:
         raise ValueError(f"selector '{config.get('name')}' has no parameter(s) {unknown}")
+    if grid is not None:
+        params.setdefault("grid_rows", int(grid[0]))
+        params.setdefault("grid_cols", int(grid[1]))
     if "positions" in params:
         params["positions"] = tuple(int(p) for p in params["positions"])
     return Selector(kind=config["name"], **params)

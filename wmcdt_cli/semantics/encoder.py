@@ -10,30 +10,35 @@ Token n covers grid cell (row, col) = divmod(n, grid_cols) of the image, row 0 a
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .params import EncoderParams
+from .params import EncoderParams, patch_shape
 from .quantizer import Quantized, VectorQuantizer, nearest_codes
 
 
-def space_to_depth(x: Tensor, k: int) -> Tensor:
-    """(B, H, W, C) → (B, H/k, W/k, k·k·C), each k × k cell flattened as (row, col, channel).
+def space_to_depth(x: Tensor, k: int | tuple[int, int]) -> Tensor:
+    """(B, H, W, C) → (B, H/kh, W/kw, kh·kw·C), each kh × kw cell flattened as (row, col, channel).
 
-    A Linear layer on the result is exactly a Conv2d with kernel = stride = k; at batch 1 it costs
-    about half of ``nn.Conv2d`` on CPU, which is what keeps agent-side encoding under 0.2 ms.
+    ``k`` is a side (square cells) or (kh, kw). A Linear layer on the result is exactly a Conv2d
+    with kernel = stride = k; at batch 1 it costs about half of ``nn.Conv2d`` on CPU, which is
+    what keeps agent-side encoding under 0.2 ms.
     """
+    kh, kw = patch_shape(k)
     b, h, w, c = x.shape
-    x = x.reshape(b, h // k, k, w // k, k, c).permute(0, 1, 3, 2, 4, 5)
-    return x.reshape(b, h // k, w // k, k * k * c)
+    x = x.reshape(b, h // kh, kh, w // kw, kw, c).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h // kh, w // kw, kh * kw * c)
 
 
-def depth_to_space(x: Tensor, k: int, channels: int) -> Tensor:
-    """Inverse of ``space_to_depth``: (B, h, w, k·k·C) → (B, h·k, w·k, C)."""
+def depth_to_space(x: Tensor, k: int | tuple[int, int], channels: int) -> Tensor:
+    """Inverse of ``space_to_depth``: (B, h, w, kh·kw·C) → (B, h·kh, w·kw, C)."""
+    kh, kw = patch_shape(k)
     b, h, w, _ = x.shape
-    x = x.reshape(b, h, w, k, k, channels).permute(0, 1, 3, 2, 4, 5)
-    return x.reshape(b, h * k, w * k, channels)
+    x = x.reshape(b, h, w, kh, kw, channels).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, h * kh, w * kw, channels)
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
@@ -70,7 +75,7 @@ class SemanticEncoder(nn.Module):
         n, d, hidden = p.num_tokens, p.token_dim, p.hidden_dim
         stages, c_in = [], 3
         for c_out, k in zip(p.cnn_channels, p.cnn_patch_sizes, strict=True):
-            stages.append(nn.Linear(k * k * c_in, c_out))
+            stages.append(nn.Linear(math.prod(patch_shape(k)) * c_in, c_out))
             c_in = c_out
         self.stages = nn.ModuleList(stages)
         window = (2 * p.context_rows + 1) * (2 * p.context_cols + 1)
@@ -97,8 +102,8 @@ class SemanticEncoder(nn.Module):
         self.register_buffer("return_statistics_set", torch.zeros((), dtype=torch.bool))
         self.value_token = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
         self.value_out = nn.Sequential(nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
-        patch = p.image_height_px // p.grid_rows
-        self.decoder = _mlp(d, hidden, patch * patch * 3) if p.variant == "reconstruction" else None
+        patch = math.prod(p.token_patch_px)
+        self.decoder = _mlp(d, hidden, patch * 3) if p.variant == "reconstruction" else None
         if not p.trainable:
             self.requires_grad_(False)
             self.quantizer.update_codebook = False
@@ -197,6 +202,5 @@ class SemanticEncoder(nn.Module):
         if self.decoder is None:
             raise ValueError("reconstruct() needs EncoderParams.variant == 'reconstruction'")
         p = self.params
-        patch = p.image_height_px // p.grid_rows
         cells = torch.sigmoid(self.decoder(z_q)).reshape(z_q.shape[0], p.grid_rows, p.grid_cols, -1)
-        return depth_to_space(cells, patch, 3)
+        return depth_to_space(cells, p.token_patch_px, 3)

@@ -23,9 +23,12 @@ class EncoderParams:
     """Shapes, architecture and loss weights of the semantic encoder.
 
     Image and grid: the image (``image_height_px`` × ``image_width_px`` × 3, uint8) is cut into a
-    ``grid_rows`` × ``grid_cols`` grid of patches, one token per patch (N = 32). The patch side is
-    the product of ``cnn_patch_sizes``; each CNN stage is a convolution whose kernel equals its
-    stride (non-overlapping), so stage i sees ``cnn_patch_sizes[i]``² cells of the previous map.
+    ``grid_rows`` × ``grid_cols`` grid of patches, one token per patch (N = 32). Each CNN stage
+    is a convolution whose kernel equals its stride (non-overlapping); entry i of
+    ``cnn_patch_sizes`` is its side k (k × k cells of the previous map) or its (rows, cols). A
+    token's patch is the product of the stages' shapes (``token_patch_px``): 8 × 8 pixels by
+    default; ``grid_rows=1 grid_cols=32 cnn_patch_sizes=[[4,2],[8,1]]`` makes every token a
+    full-height column strip of 32 × 2 pixels, one bearing of the view.
     """
 
     # Observation and action shapes (``UAVWorldEnv``: 32 × 64 image, 7-dim proprio, 3 actions).
@@ -44,9 +47,9 @@ class EncoderParams:
     token_dim: int = 64
     # Codebook entries K; each token costs ceil(log2 K) bits at fixed length (paper: 8 bits).
     codebook_size: int = 256
-    # Output channels and patch size (kernel = stride) of each CNN stage.
+    # Output channels and patch size (kernel = stride: a side, or (rows, cols)) of each CNN stage.
     cnn_channels: tuple[int, ...] = (32, 64)
-    cnn_patch_sizes: tuple[int, ...] = (4, 2)
+    cnn_patch_sizes: tuple[int | tuple[int, int], ...] = (4, 2)
     # Width of every hidden layer (FiLM MLP, TD head, value head, decoder; paper: 128).
     hidden_dim: int = 128
     # Which encoder objective (see ``encoder_loss``); one of VARIANTS.
@@ -86,6 +89,12 @@ class EncoderParams:
         return self.grid_rows * self.grid_cols
 
     @property
+    def token_patch_px(self) -> tuple[int, int]:
+        """(rows, cols) of the image patch one token covers: the product of the stage shapes."""
+        shapes = [patch_shape(k) for k in self.cnn_patch_sizes]
+        return math.prod(h for h, _ in shapes), math.prod(w for _, w in shapes)
+
+    @property
     def code_bits(self) -> int:
         """Fixed-length bits per token, ceil(log2 K) (8 for K = 256)."""
         return math.ceil(math.log2(self.codebook_size))
@@ -96,13 +105,29 @@ class EncoderParams:
         return self.variant != "frozen"
 
 
+def patch_shape(k: int | Sequence[int]) -> tuple[int, int]:
+    """A CNN stage's kernel (= stride) as (rows, cols): a side k is (k, k)."""
+    if isinstance(k, int):
+        return k, k
+    rows, cols = k
+    return int(rows), int(cols)
+
+
 def _positive_ints(values: tuple) -> bool:
     return len(values) > 0 and all(isinstance(v, int) and v >= 1 for v in values)
 
 
+def _patch_sizes_valid(values: tuple) -> bool:
+    """Each entry a positive side, or a (rows, cols) pair of positive ints."""
+    def ok(k: Any) -> bool:
+        return _positive_ints((k,)) or (isinstance(k, tuple) and len(k) == 2 and _positive_ints(k))
+
+    return len(values) > 0 and all(ok(k) for k in values)
+
+
 def validate(p: EncoderParams) -> None:
     """Reject parameter sets that cannot describe an encoder; messages name the field."""
-    patch = math.prod(p.cnn_patch_sizes) if _positive_ints(p.cnn_patch_sizes) else 0
+    patch = p.token_patch_px if _patch_sizes_valid(p.cnn_patch_sizes) else (0, 0)
     checks = [
         (p.variant in VARIANTS, f"encoder.variant must be one of {list(VARIANTS)}"),
         (p.image_height_px >= 1 and p.image_width_px >= 1, "encoder.image_*_px must be >= 1"),
@@ -114,15 +139,19 @@ def validate(p: EncoderParams) -> None:
         (p.token_dim >= 2, "encoder.token_dim must be >= 2"),
         (p.codebook_size >= 2, "encoder.codebook_size must be >= 2"),
         (_positive_ints(p.cnn_channels), "encoder.cnn_channels must be positive ints"),
-        (_positive_ints(p.cnn_patch_sizes), "encoder.cnn_patch_sizes must be positive ints"),
+        (
+            _patch_sizes_valid(p.cnn_patch_sizes),
+            "encoder.cnn_patch_sizes entries must be positive ints or [rows, cols] pairs of them",
+        ),
         (
             len(p.cnn_channels) == len(p.cnn_patch_sizes),
             "encoder.cnn_channels and encoder.cnn_patch_sizes must have the same length",
         ),
         (
-            patch * p.grid_rows == p.image_height_px and patch * p.grid_cols == p.image_width_px,
-            "encoder.cnn_patch_sizes must multiply to image_height_px/grid_rows "
-            "= image_width_px/grid_cols",
+            patch[0] * p.grid_rows == p.image_height_px
+            and patch[1] * p.grid_cols == p.image_width_px,
+            "encoder.cnn_patch_sizes must multiply to (image_height_px/grid_rows, "
+            "image_width_px/grid_cols)",
         ),
         (p.hidden_dim >= 1, "encoder.hidden_dim must be >= 1"),
         (
@@ -142,7 +171,7 @@ def validate(p: EncoderParams) -> None:
 
 def _tuple_if_sequence(value: Any) -> Any:
     if isinstance(value, Sequence) and not isinstance(value, str):
-        return tuple(value)
+        return tuple(_tuple_if_sequence(v) for v in value)
     return value
 
 
