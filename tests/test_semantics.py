@@ -465,13 +465,14 @@ def test_patch_shapes_must_tile_the_image_and_be_pairs():
 
 
 def test_the_strips_preset_composes_to_a_valid_encoder_with_its_own_artifact_key():
-    from hydra import compose, initialize_config_module
+    from hydra import compose
     from omegaconf import OmegaConf
 
     from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.launch import config_context
     from wmcdt_cli.pretrain import encoder_identity
 
-    with initialize_config_module("wmcdt_cli.conf", version_base="1.3"):
+    with config_context():
         strips = compose("eval", overrides=["encoder=strips"])
         default = compose("eval")
     params = encoder_params_from_dict(strips.encoder)
