@@ -118,3 +118,15 @@ def test_token_grid_marks_received_lost_and_unsent_tokens():
     assert tuple(view[cell, cell]) == LOST  # border of token 9
     assert view[cell // 2, 3 * cell + cell // 2].max() < 128  # token 3, not sent: dimmed
     assert tuple(view[cell // 2, cell // 2]) == (128, 128, 128)  # inside token 0: untouched
+
+
+def test_a_strip_encoders_tokens_are_drawn_as_columns():
+    image = np.full((32, 64, 3), 128, np.uint8)
+    mask, received, lost = np.zeros(32, int), np.zeros(32, int), np.zeros(32, int)
+    mask[5] = received[5] = 1  # strip 5: image columns 10 and 11, the full height
+    view = np.asarray(_token_view(image, {"mask": mask, "received": received, "lost": lost},
+                                  (1, 32)))
+    cell = view.shape[1] // 32
+    assert tuple(view[view.shape[0] - 1, 5 * cell]) == RECEIVED  # its border reaches the bottom
+    assert view[view.shape[0] // 2, 5 * cell + cell // 2].max() == 128  # inside: untouched
+    assert view[view.shape[0] // 2, 7 * cell + cell // 2].max() < 128  # strip 7, not sent

@@ -91,6 +91,10 @@ def build_components(cfg: DictConfig, run_dir: Path | None = None):
             header=str(cfg.tokens.get("header", "none")), twin=plain(cfg.twin), run_dir=run_dir,
             plan=_eval_plan(cfg))
         agent = make_agent(plain(cfg.method), world, context)
+        if context.plan and not getattr(agent, "plans", False):
+            raise ValueError(f"eval.plan.samples={context.plan['samples']}: method "
+                             f"{cfg.method.name} has no twin to plan over; only method=wmcdt "
+                             "plans, so give eval.plan.samples=0")
         channel = make_channel(plain(cfg.channel), world)
     except (ValueError, TypeError) as exc:
         raise UserError(f"invalid configuration: {exc}") from exc
@@ -98,15 +102,10 @@ def build_components(cfg: DictConfig, run_dir: Path | None = None):
 
 
 def _eval_plan(cfg: DictConfig) -> dict | None:
-    """``eval.plan`` where it plans (samples > 0); only a method with a twin can."""
+    """``eval.plan`` where it plans (samples > 0); ``build_components`` checks the agent can."""
     plan = OmegaConf.to_container(cfg.eval.plan, resolve=True) if "eval" in cfg and \
         cfg.eval.get("plan") else None
-    if not plan or not plan.get("samples"):
-        return None
-    if cfg.method.name != "wmcdt":
-        raise ValueError(f"eval.plan.samples={plan['samples']}: only method=wmcdt plans (over "
-                         f"its twin); give eval.plan.samples=0 for {cfg.method.name}")
-    return plan
+    return plan if plan and plan.get("samples") else None
 
 
 def _eval_selector(cfg: DictConfig) -> dict:

@@ -28,13 +28,15 @@ far above the rounding of the logged physical action, far below any real diverge
 
 @dataclass(frozen=True)
 class LoggedEpisode:
-    """One episode as its log holds it: the config's world, its summary and its slots."""
+    """One episode as its log holds it: the config's world, its summary and its slots, and
+    the (rows, cols) token grid of its encoder (token n covers cell divmod(n, cols))."""
 
     path: Path
     world: WorldParams
     base_station: tuple[float, float, float] | None
     summary: dict[str, Any]
     steps: list[dict[str, Any]]
+    token_grid: tuple[int, int] = (4, 8)
 
 
 @dataclass(frozen=True)
@@ -108,12 +110,14 @@ def load_episode(path: Path, episode: int | None = None) -> LoggedEpisode:
     if [s["t"] for s in steps] != list(range(int(summary["length"]))):
         raise UserError(f"{path}: episode {summary['episode']} has {len(steps)} /step records "
                         f"for length {summary['length']}; the log is damaged")
-    world, base_station = _logged_world(path, log.metadata)
-    return LoggedEpisode(path, world, base_station, summary, steps)
+    config = yaml.safe_load(log.metadata.get("config", {}).get("yaml", "")) or {}
+    world, base_station = _logged_world(path, config)
+    encoder = config.get("encoder") or {}
+    grid = int(encoder.get("grid_rows", 4)), int(encoder.get("grid_cols", 8))
+    return LoggedEpisode(path, world, base_station, summary, steps, grid)
 
 
-def _logged_world(path: Path, metadata: dict) -> tuple[WorldParams, Any]:
-    config = yaml.safe_load(metadata.get("config", {}).get("yaml", "")) or {}
+def _logged_world(path: Path, config: dict) -> tuple[WorldParams, Any]:
     if "world" not in config:
         raise UserError(f"{path} records no config (metadata 'config'); it was not written "
                         "by `wmcdt eval`")
@@ -222,7 +226,7 @@ def replay(log_path: Path, out: Path | None = None, episode: int | None = None,
     area = flight.world.area_size_m
     with Progress(console=console, disable=console is None, transient=True) as bar:
         task = bar.add_task(f"replay episode {number}", total=len(flight.steps) + 1)
-        images = (compose_frame(f, strip, area, flight.base_station, status)
+        images = (compose_frame(f, strip, area, flight.base_station, status, flight.token_grid)
                   for f in frames(flight))
         count = encode(out, images, fps, lambda: bar.advance(task))
     return ReplayResult(out, count, number, time.perf_counter() - start)

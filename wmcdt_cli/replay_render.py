@@ -1,8 +1,9 @@
 """Video frames of a replayed episode, side by side, and their encoding (MP4 or GIF).
 
 Left: the top-down map (obstacles by height, trajectory so far, UAV, goal) with the base
-station. Right: the UAV's first-person frame, with the 4 × 8 token grid of the slot drawn over
-it (dimmed: not selected; green: received; red: lost), and the slot's numbers. Bottom: SNR,
+station. Right: the UAV's first-person frame, with the token grid of the slot (the logged
+encoder's, 4 × 8 by default) drawn over it (dimmed: not selected; green: received; red: lost),
+and the slot's numbers. Bottom: SNR,
 PER, bits per slot and reward over the whole episode, with a cursor at the current slot.
 The strip is drawn once with matplotlib (Agg); each frame is then composed with Pillow.
 """
@@ -23,7 +24,6 @@ MAP_PX = 400
 FP_WIDTH_PX = 320  # the first-person frame is enlarged by a whole factor to at most this
 WIDTH, STRIP_PX = 736, 256  # multiples of 16, so that H.264 needs no resize
 HEIGHT = MAP_PX + STRIP_PX
-GRID_ROWS, GRID_COLS = 4, 8
 RECEIVED, LOST, BASE = (40, 200, 70), (230, 40, 40), (230, 160, 20)
 STRIP_SERIES = (("snr_db", "SNR (dB)"), ("per", "PER"), ("bits", "bits/slot"),
                 ("reward", "reward"))
@@ -78,8 +78,10 @@ def map_xy(area_m: float, x: float, y: float) -> tuple[float, float]:
     return x * scale, MAP_PX - y * scale
 
 
-def compose_frame(frame, strip: Strip, area_m: float, base_station, status: str) -> np.ndarray:
-    """One RGB frame (HEIGHT × WIDTH) of ``frame`` (a ``replay.Frame``)."""
+def compose_frame(frame, strip: Strip, area_m: float, base_station, status: str,
+                  grid: tuple[int, int] = (4, 8)) -> np.ndarray:
+    """One RGB frame (HEIGHT × WIDTH) of ``frame`` (a ``replay.Frame``); ``grid``: the (rows,
+    cols) token grid drawn over the first-person view."""
     canvas = Image.new("RGB", (WIDTH, HEIGHT), (255, 255, 255))
     top = Image.fromarray(frame.top_down)
     draw_map = ImageDraw.Draw(top)
@@ -88,7 +90,7 @@ def compose_frame(frame, strip: Strip, area_m: float, base_station, status: str)
         draw_map.regular_polygon((min(max(bx, 9), MAP_PX - 9), min(max(by, 9), MAP_PX - 9), 9),
                                  3, fill=BASE, outline=(0, 0, 0))
     canvas.paste(top, (0, 0))
-    view = _token_view(frame.first_person, frame.step)
+    view = _token_view(frame.first_person, frame.step, grid)
     canvas.paste(view, (WIDTH - view.width - 8, 8))
     ImageDraw.Draw(canvas).multiline_text((MAP_PX + 10, 185), _caption(frame, status),
                                           fill=(20, 20, 20), spacing=6, font=_font(12))
@@ -96,8 +98,9 @@ def compose_frame(frame, strip: Strip, area_m: float, base_station, status: str)
     return np.asarray(canvas)
 
 
-def _token_view(image: np.ndarray, step: dict[str, Any] | None) -> Image.Image:
-    """The first-person frame, enlarged, with the slot's token grid drawn over it."""
+def _token_view(image: np.ndarray, step: dict[str, Any] | None,
+                grid: tuple[int, int] = (4, 8)) -> Image.Image:
+    """The first-person frame, enlarged, with the slot's ``grid`` of tokens drawn over it."""
     scale = max(1, FP_WIDTH_PX // image.shape[1])
     height, width = image.shape[0] * scale, image.shape[1] * scale
     view = Image.fromarray(image).resize((width, height), Image.Resampling.NEAREST).convert("RGBA")
@@ -105,9 +108,10 @@ def _token_view(image: np.ndarray, step: dict[str, Any] | None) -> Image.Image:
         return view.convert("RGB")
     overlay = Image.new("RGBA", view.size, (0, 0, 0, 0))
     draw = ImageDraw.Draw(overlay)
-    cell_h, cell_w = height // GRID_ROWS, width // GRID_COLS
-    for n in range(GRID_ROWS * GRID_COLS):
-        row, col = divmod(n, GRID_COLS)  # token n covers grid cell divmod(n, 8), row 0 on top
+    rows, cols = grid
+    cell_h, cell_w = height // rows, width // cols
+    for n in range(rows * cols):
+        row, col = divmod(n, cols)  # token n covers grid cell divmod(n, cols), row 0 on top
         box = (col * cell_w, row * cell_h, (col + 1) * cell_w - 1, (row + 1) * cell_h - 1)
         if step["lost"][n]:
             draw.rectangle(box, fill=(*LOST, 70), outline=(*LOST, 255), width=2)

@@ -80,7 +80,7 @@ def plan(twin: RSSM, actor: Actor, value: nn.Module, start: TwinState, horizon: 
     the other rows of each round, the Gaussian candidates."""
     b, n, p, k = start.h.shape[0], params.samples, params.policy_samples, params.elites
     a = noise.shape[-1]
-    many = TwinState(start.h.repeat_interleave(n, 0), start.u.repeat_interleave(n, 0))
+    many = _repeat(start, n)
     mean = _rollout_actions(twin, actor, start, noise.new_zeros((b, 1, horizon, a)))[:, 0]
     policy = _rollout_actions(twin, actor, start, noise[:, 0, :p])  # (B, p, H, A)
     std = torch.full_like(mean, params.init_std)
@@ -97,13 +97,18 @@ def plan(twin: RSSM, actor: Actor, value: nn.Module, start: TwinState, horizon: 
     return mean[:, 0]
 
 
+def _repeat(state: TwinState, n: int) -> TwinState:
+    """Each belief of ``state`` (B) ``n`` times in a row: (B·n), candidate-major per belief."""
+    return TwinState(state.h.repeat_interleave(n, 0), state.u.repeat_interleave(n, 0))
+
+
 def _rollout_actions(twin: RSSM, actor: Actor, start: TwinState, eps: Tensor) -> Tensor:
     """The actions of π²'s rollouts from each belief, one per row of ``eps`` (B, m, H, A) (zero
     rows: its deterministic rollout), the prior at its mean: (B, m, H, A)."""
     b, m, horizon, a = eps.shape
     if m == 0:
         return eps
-    many = TwinState(start.h.repeat_interleave(m, 0), start.u.repeat_interleave(m, 0))
+    many = _repeat(start, m)
     zeros = start.u.new_zeros((horizon, b * m, start.u.shape[-1]))
     _, actions, _ = imagine(twin, actor, many, horizon, eps.flatten(0, 1).transpose(0, 1), zeros)
     return actions.transpose(0, 1).reshape(b, m, horizon, a)

@@ -105,6 +105,7 @@ class LearnedTokenAgent:
     selectors: str
     transmits = True
     supports_header = False  # True where the server-side networks read the header position
+    plans = False  # True where eval.plan can plan over the method's twin
 
     def __init__(self, world, context: MethodContext | None = None, **params):
         if context is None:

@@ -147,6 +147,7 @@ class WmcdtAgent(LearnedTokenAgent):
 
     name, label, params_type, selectors = "wmcdt", "WM-CDT", WmcdtParams, "counterfactual"
     supports_header = True
+    plans = True  # eval.plan: MPPI over its twin (control.plan)
 
     def __init__(self, world, context: MethodContext | None = None, **params):
         self.twin_params = twin_params_from_dict((context.twin if context else None) or {})

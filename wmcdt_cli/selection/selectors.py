@@ -33,7 +33,8 @@ class Selector:
     baselines' policy-gradient gate).
 
     ``positions`` (fixed_topk): token positions in priority order; empty = centre-out order of
-    the encoder's token grid (4 × 8 by default). ``needs``: the score this selector ranks by, if any.
+    the encoder's token grid (4 × 8 by default). ``needs``: the score this selector ranks by,
+    if any.
     """
 
     kind: str = "random"
