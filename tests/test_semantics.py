@@ -482,3 +482,49 @@ def test_the_strips_preset_composes_to_a_valid_encoder_with_its_own_artifact_key
         return artifact_key(encoder_identity({}, OmegaConf.to_container(cfg.encoder), {}, 0, 0.99))
 
     assert key(strips) != key(default)
+
+
+# ---- geometry-supervised tokens ---------------------------------------------------------------
+
+
+def test_geometry_targets_take_each_grid_columns_nearest_block():
+    from wmcdt_cli.semantics.losses import geometry_targets
+
+    geometry = torch.tensor([[[90.0, 0.0], [45.0, 20.0], [9.0, np.inf], [18.0, 4.0]]])
+    target = geometry_targets(geometry, grid_rows=2, grid_cols=2, scale_m=(90.0, 40.0))
+    # grid column 0 = image columns 0-1: the 45 m block rising 20 m; column 1: the fence at 9 m
+    expected = torch.tensor([[0.5, 0.5], [0.1, 1.0]]).repeat(2, 1)  # tokens 0..3 = r · 2 + c
+    torch.testing.assert_close(target[0], expected)
+
+
+def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+    from wmcdt_cli.semantics.data import collect_exploration_data
+    from wmcdt_cli.semantics.losses import encoder_loss, geometry_targets
+
+    data = collect_exploration_data(UAVWorldEnv(), 600, seed=1, geometry=True)
+    assert data["geometry"].shape == (len(data["image"]), 64, 2)
+    assert "geometry" not in collect_exploration_data(UAVWorldEnv(), 20, seed=1)
+    torch.manual_seed(0)
+    params = EncoderParams(geometry_weight=10.0)
+    model = SemanticEncoder(params)
+    rows = np.flatnonzero(data["next_index"] >= 0)
+    batch = make_batch(data, rows[:256])
+    target = geometry_targets(batch["geometry"], 4, 8, params.geometry_scale_m)
+    baseline = float((target - target.mean((0, 1))).pow(2).sum((1, 2)).mean())
+    history = train_encoder(model, data, 150, 64, seed=0)
+    assert history[-1]["encoder/geometry"] < history[0]["encoder/geometry"]
+    model.eval()
+    with torch.no_grad():
+        _, metrics = encoder_loss(model, batch)
+    assert metrics["encoder/geometry"] < 0.8 * baseline  # beats predicting the mean
+    with pytest.raises(ValueError, match="geometry_weight"):
+        SemanticEncoder(EncoderParams()).geometry(torch.zeros(1, 32, 64))
+
+    def key(encoder):
+        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
+
+    old = {"proprio_film": False, "grid_rows": 4}
+    assert key({**old, "geometry_weight": 0.0, "geometry_scale_m": (90.0, 40.0)}) == key(old)
+    assert key({**old, "geometry_weight": 10.0}) != key(old)

@@ -60,15 +60,19 @@ class EncoderArtifact:
 
 # Encoder fields added after artifacts existed, at the value that builds the older network:
 # left out of the identity there, so that an artifact of the same network keeps its key.
-NEUTRAL_ENCODER_FIELDS = {"context_rows": 0, "context_cols": 0}
+NEUTRAL_ENCODER_FIELDS = {"context_rows": 0, "context_cols": 0, "geometry_weight": 0.0,
+                          "geometry_scale_m": [90.0, 40.0]}
 
 
 def encoder_identity(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
                      gamma: float) -> dict:
     # ``kind`` is bumped whenever the encoder's architecture or training changes, so that an
     # artifact built by older code is never picked up by newer code with the same config.
+    def plain(v):
+        return list(v) if isinstance(v, (list, tuple)) else v
+
     encoder = {k: v for k, v in dict(encoder_cfg).items()
-               if k not in NEUTRAL_ENCODER_FIELDS or v != NEUTRAL_ENCODER_FIELDS[k]}
+               if k not in NEUTRAL_ENCODER_FIELDS or plain(v) != NEUTRAL_ENCODER_FIELDS[k]}
     return {"kind": "encoder/2", "version": __version__, "world": world_cfg,
             "encoder": encoder, "pretrain": pretrain_cfg, "seed": seed, "gamma": gamma}
 
@@ -96,7 +100,7 @@ def _build(directory: Path, identity: dict, world_cfg: dict, encoder_cfg: dict,
     log(f"collecting {settings.transitions} exploration transitions")
     with work_bar("stage 1: exploration transitions", settings.transitions) as advance:
         data = collect_exploration_data(CountingEnv(env, advance), settings.transitions, seed,
-                                        gamma)
+                                        gamma, geometry=params.geometry_weight > 0)
     train, held_out = split_by_episode(data, settings.held_out_fraction, seed)
     torch.manual_seed(seed)
     model = SemanticEncoder(params)

@@ -17,6 +17,8 @@ variant: td
 proprio_film: false      # image-only codes (the GPS/IMU goes in the packet header); true: the proprio FiLM inside every code (docs/tokens.md)
 context_rows: 0          # token context in grid cells each side (0, 0: non-overlapping patches; docs/tokens.md)
 context_cols: 0
+geometry_weight: 0.0      # stage-1 geometry term: each token predicts its columns' nearest obstacle (0: the paper's L_enc; docs/tokens.md)
+geometry_scale_m: [90.0, 40.0]   # its units: the view range and the world's ceiling
 value_weight: 0.5
 commitment_weight: 0.25
 ema_decay: 0.99

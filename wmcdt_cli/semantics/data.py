@@ -11,6 +11,9 @@ Layout of a dataset (a dict of NumPy arrays, T rows, one row per *frame*):
 | ``ret`` | (T,) float32 | G_t = Σ_k γ^k r_{t+k} within the episode (0 on final frames) |
 | ``next_index`` | (T,) int64 | row of o_{t+1}, or -1 when the frame has no successor |
 | ``episode`` | (T,) int64 | episode number |
+| ``geometry`` | (T, W, 2) float32 | only with ``geometry=True``: per image column, the range (m)
+  to the nearest obstacle blocking level flight and its top above the UAV (m)
+  (``UAVWorldEnv.column_obstacles``); privileged targets of stage 1's geometry term |
 
 Each frame is stored once: o_{t+1} of a transition is the next row, and the last observation of
 an episode is a row of its own with ``next_index`` = -1 (never sampled as a transition start).
@@ -58,15 +61,20 @@ class SmoothRandomPolicy:
         return self.action
 
 
-def _run_episode(env, rng, budget: int, policy, reset_seed) -> tuple[list, list, list]:
-    """One episode of at most ``budget`` steps: (observations, actions, rewards)."""
+def _run_episode(env, rng, budget: int, policy, reset_seed,
+                 geometry: bool = False) -> tuple[list, list, list]:
+    """One episode of at most ``budget`` steps: (observations, actions, rewards); with
+    ``geometry`` each observation also holds the env's ``column_obstacles()``."""
+    def observed(obs):
+        return {**obs, "geometry": env.column_obstacles()} if geometry else obs
+
     obs, info = env.reset(seed=reset_seed)
     policy.reset(info, rng)
-    observations, actions, rewards = [obs], [], []
+    observations, actions, rewards = [observed(obs)], [], []
     while len(actions) < budget:
         action = policy(obs, info, rng)
         obs, reward, terminated, truncated, info = env.step(action)
-        observations.append(obs)
+        observations.append(observed(obs))
         actions.append(action)
         rewards.append(reward)
         if terminated or truncated:
@@ -76,7 +84,7 @@ def _run_episode(env, rng, budget: int, policy, reset_seed) -> tuple[list, list,
 
 def collect_exploration_data(
     env, n_transitions: int, seed: int, gamma: float = 0.99, smoothing: float = 0.8,
-    policy=None,
+    policy=None, geometry: bool = False,
 ) -> dict[str, np.ndarray]:
     """Roll an exploration policy in ``env`` for ``n_transitions`` steps.
 
@@ -84,15 +92,16 @@ def collect_exploration_data(
     ``seed``, later ones continue the env's own RNG, and the policy draws from
     ``np.random.default_rng(seed)``, so the dataset is a function of ``seed``. ``policy`` has
     ``reset(info, rng)`` and ``__call__(obs, info, rng) -> action``; the default is
-    ``SmoothRandomPolicy(smoothing)``.
+    ``SmoothRandomPolicy(smoothing)``. ``geometry``: also store each frame's ``geometry``
+    (the env's ``column_obstacles()``; see the module table).
     """
     policy = policy or SmoothRandomPolicy(smoothing)
     rng = np.random.default_rng(seed)
-    frames: dict[str, list] = {k: [] for k in FRAME_KEYS}
+    frames: dict[str, list] = {k: [] for k in (*FRAME_KEYS, *(("geometry",) if geometry else ()))}
     episode, remaining = 0, n_transitions
     while remaining > 0:
         observations, actions, rewards = _run_episode(
-            env, rng, remaining, policy, seed if episode == 0 else None
+            env, rng, remaining, policy, seed if episode == 0 else None, geometry
         )
         start, steps = len(frames["image"]), len(actions)
         returns = monte_carlo_returns(np.asarray(rewards), gamma)
@@ -105,13 +114,16 @@ def collect_exploration_data(
             frames["ret"].append(0.0 if final else returns[i])
             frames["next_index"].append(-1 if final else start + i + 1)
             frames["episode"].append(episode)
+            if geometry:
+                frames["geometry"].append(obs["geometry"])
         remaining -= steps
         episode += 1
     return _stack(frames)
 
 
 def _stack(frames: dict[str, list]) -> dict[str, np.ndarray]:
-    dtypes = {"reward": np.float32, "ret": np.float32, "next_index": np.int64, "episode": np.int64}
+    dtypes = {"reward": np.float32, "ret": np.float32, "next_index": np.int64, "episode": np.int64,
+              "geometry": np.float32}
     return {k: np.asarray(v, dtype=dtypes.get(k)) for k, v in frames.items()}
 
 

@@ -102,6 +102,7 @@ class SemanticEncoder(nn.Module):
         self.register_buffer("return_statistics_set", torch.zeros((), dtype=torch.bool))
         self.value_token = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
         self.value_out = nn.Sequential(nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+        self.geometry_head = _mlp(d, hidden, 2) if p.geometry_weight > 0 else None
         patch = math.prod(p.token_patch_px)
         self.decoder = _mlp(d, hidden, patch * 3) if p.variant == "reconstruction" else None
         if not p.trainable:
@@ -185,6 +186,13 @@ class SemanticEncoder(nn.Module):
         """Ω_χ(z_t), the predicted discounted return G_t: (B, N, D) → (B,)."""
         pooled = self.value_token(self.tokens(z_q)).mean(dim=1)
         return self.return_offset + self.return_scale * self.value_out(pooled).squeeze(-1)
+
+    def geometry(self, z_q: Tensor) -> Tensor:
+        """Each token's predicted (range, top above the UAV) of the nearest obstacle in its
+        image columns, in units of ``geometry_scale_m``: (B, N, D) → (B, N, 2)."""
+        if self.geometry_head is None:
+            raise ValueError("geometry() needs EncoderParams.geometry_weight > 0")
+        return self.geometry_head(self.tokens(z_q))
 
     @torch.no_grad()
     def set_return_statistics(self, mean: float, std: float) -> None:

@@ -39,6 +39,27 @@ def reconstruction_term(decoded: Tensor, image: Tensor) -> Tensor:
     return (decoded - image.to(decoded.dtype) / 255.0).pow(2).sum((1, 2, 3)).mean()
 
 
+def geometry_targets(geometry: Tensor, grid_rows: int, grid_cols: int,
+                     scale_m: tuple[float, float]) -> Tensor:
+    """Per-token targets of ``geometry_term``: (B, W, 2) metres → (B, N, 2) in [0, 1].
+
+    Token n covers grid column c = n mod grid_cols, i.e. W / grid_cols image columns; its target
+    is the column of those with the nearest blocking obstacle: that range / scale_m[0] and that
+    obstacle's top above the UAV / scale_m[1] (the fence's infinite top clips to 1)."""
+    b, w, _ = geometry.shape
+    cells = geometry.reshape(b, grid_cols, w // grid_cols, 2)
+    nearest = cells[..., 0].argmin(-1, keepdim=True)  # (B, cols, 1)
+    picked = cells.gather(2, nearest[..., None].expand(-1, -1, -1, 2))[:, :, 0]  # (B, cols, 2)
+    scale = picked.new_tensor(scale_m)
+    per_column = (picked / scale).clamp(0.0, 1.0)
+    return per_column.repeat(1, grid_rows, 1)  # token n = r · cols + c
+
+
+def geometry_term(prediction: Tensor, target: Tensor) -> Tensor:
+    """‖ĝ − g‖² summed over the N tokens' two fields, mean over the batch (β_g by the caller)."""
+    return (prediction - target).pow(2).sum((1, 2)).mean()
+
+
 def encoder_loss(
     model: SemanticEncoder, batch: dict[str, Tensor], generator: torch.Generator | None = None
 ) -> tuple[Tensor, dict[str, float]]:
@@ -51,6 +72,9 @@ def encoder_loss(
     - ``no_td``: β_χ ``value_term`` + β commit
     - ``reconstruction``: ``reconstruction_term`` (in place of the TD term) + β_χ ``value_term``
       + β commit, x̂_t = ``reconstruct(z_t)``
+    - with ``geometry_weight`` β_g > 0, any variant adds β_g ``geometry_term`` (batch key
+      ``geometry``, (B, W, 2) metres: ``geometry_targets``). Not in the paper: an auxiliary
+      target that makes each code carry the obstacle geometry of its columns.
 
     The TD target z_{t+1} is the quantised next frame, the codebook vectors the server would
     receive. commit covers the frames encoded (t, and t+1 for the TD variants). Batch keys:
@@ -78,6 +102,12 @@ def encoder_loss(
         loss = loss + recon_loss
         metrics["encoder/recon"] = recon_loss.item()
         metrics["encoder/recon_mse"] = recon_loss.item() / batch["image"][0].numel()
+    if p.geometry_weight > 0:
+        target = geometry_targets(batch["geometry"], p.grid_rows, p.grid_cols,
+                                  p.geometry_scale_m)
+        geometry_loss = geometry_term(model.geometry(z_t), target)
+        loss = loss + p.geometry_weight * geometry_loss
+        metrics["encoder/geometry"] = geometry_loss.item()
     metrics["encoder/loss"] = loss.item()
     return loss, metrics
 

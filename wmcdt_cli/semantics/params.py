@@ -68,6 +68,14 @@ class EncoderParams:
     # (docs/tokens.md, "Tokens with context").
     context_rows: int = 0
     context_cols: int = 0
+    # β_g, weight of the geometry term (``losses.geometry_term``; 0 = the paper's L_enc): each
+    # token predicts, for the image columns it covers, the range to the nearest obstacle that
+    # blocks level flight and how far its top rises above the UAV, divided by
+    # ``geometry_scale_m`` (the camera's view range and the world's ceiling) and clipped to
+    # [0, 1]. Privileged geometry from the simulator, used only in stage 1's centralised
+    # training (docs/tokens.md, "Geometry-supervised tokens").
+    geometry_weight: float = 0.0
+    geometry_scale_m: tuple[float, float] = (90.0, 40.0)
     # β_χ, weight of the value term (Ω_χ(z_t) − G_t)² in L_enc; the paper requires (0, 1).
     value_weight: float = 0.5
     # β, weight of the VQ commitment term ‖z_e − sg(e)‖² (VQ-VAE default 0.25).
@@ -159,6 +167,11 @@ def validate(p: EncoderParams) -> None:
             "encoder.context_rows/context_cols must be in [0, grid_rows/grid_cols)",
         ),
         (0 < p.value_weight < 1, "encoder.value_weight (beta_chi) must be in (0, 1)"),
+        (p.geometry_weight >= 0, "encoder.geometry_weight must be >= 0"),
+        (
+            len(p.geometry_scale_m) == 2 and all(v > 0 for v in p.geometry_scale_m),
+            "encoder.geometry_scale_m must be two lengths > 0 (range, height)",
+        ),
         (p.commitment_weight >= 0, "encoder.commitment_weight must be >= 0"),
         (0 < p.ema_decay < 1, "encoder.ema_decay must be in (0, 1)"),
         (p.ema_epsilon > 0, "encoder.ema_epsilon must be > 0"),

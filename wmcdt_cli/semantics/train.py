@@ -36,7 +36,8 @@ def transition_rows(data: dict[str, np.ndarray]) -> np.ndarray:
 def make_batch(data: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, torch.Tensor]:
     """The ``encoder_loss`` batch for transition rows t (o_{t+1} looked up via next_index)."""
     nxt = data["next_index"][rows]
-    return {
+    geometry = {"geometry": torch.from_numpy(data["geometry"][rows])} if "geometry" in data else {}
+    return geometry | {
         "image": torch.from_numpy(data["image"][rows]),
         "proprio": torch.from_numpy(data["proprio"][rows].astype(np.float32)),
         "action": torch.from_numpy(data["action"][rows].astype(np.float32)),

@@ -283,6 +283,13 @@ class UAVWorldEnv(gym.Env):
         )
         return {"image": image, "proprio": proprio}
 
+    def column_obstacles(self) -> np.ndarray:
+        """(W, 2): per image column, the range (m) to the nearest obstacle blocking level
+        flight and its top above the UAV (m) (``FirstPersonCamera.obstacles``); privileged
+        geometry for centralised training, not part of the observation."""
+        b = self._body
+        return self.camera.obstacles(self.scene, b.x_m, b.y_m, b.z_m, b.yaw_rad)
+
     def _info(self, success: bool, collision: bool) -> dict[str, Any]:
         b = self._body
         return {

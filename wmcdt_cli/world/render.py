@@ -95,6 +95,41 @@ class FirstPersonCamera:
                 self.colors, scene.kind, scene.geom, scene.rgb, scene.area_size_m)
         return image
 
+    def obstacles(self, scene: Scene, x: float, y: float, z: float, yaw: float) -> np.ndarray:
+        """(W, 2) float64: for each image column, the range in metres to the nearest obstacle
+        that blocks level flight from (x, y, z) along the column's ray (the view range if
+        none), and that obstacle's top above the camera in metres (0 if none, inf for the
+        area's fence). The geometry the frame shows, for stage-1 targets; never observed."""
+        out = np.empty((self.cam.width_px, 2))
+        pose = np.array([x, y, z, yaw], dtype=np.float64)
+        _column_obstacles(pose, self.consts, self.col_offset, scene.kind, scene.geom,
+                          scene.area_size_m, out)
+        return out
+
+
+@njit(cache=True)
+def _column_obstacles(pose, consts, col_offset, kind, geom, area, out):
+    """Per image column: the distance along its ray to the nearest prism whose top is above
+    the camera (it blocks level flight; the fence always does), and that prism's height above
+    the camera (the fence: inf). No block within range: (view range, 0). The goal beacon, the
+    last prism, is not an obstacle."""
+    x, y, z = pose[0], pose[1], pose[2]
+    visible = _cull(pose, consts, kind, geom)
+    for col in range(out.shape[0]):
+        angle = pose[3] + col_offset[col]
+        ux, uy = math.cos(angle), math.sin(angle)
+        best, above = consts[RANGE], 0.0
+        t_fence = _fence(area, x, y, ux, uy)
+        if t_fence < best:
+            best, above = t_fence, np.inf
+        for k in visible:
+            if k == kind.shape[0] - 1 or geom[k, HEIGHT] <= z:
+                continue
+            tn, _ = ray_hit(kind[k], geom[k], x, y, ux, uy)
+            if max(tn, 0.0) < best:
+                best, above = max(tn, 0.0), geom[k, HEIGHT] - z
+        out[col, 0], out[col, 1] = best, above
+
 
 @njit(cache=True)
 def _cull(pose, consts, kind, geom):
