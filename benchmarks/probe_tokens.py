@@ -112,6 +112,9 @@ def fit_probe(model: nn.Module, x: np.ndarray, y: np.ndarray, seed: int, steps: 
 def probe_auc(kind: str, train: np.ndarray, test: np.ndarray, y_train, y_test, seed: int) -> float:
     scale = train.std(0) + 1e-6
     mean = train.mean(0)
+    # Seeded before the network is built: its initial weights must not depend on what the
+    # process drew before (which encoders were built, in which order).
+    torch.manual_seed(seed)
     model = FrameCnn(7) if kind == "cnn" else mlp(train.shape[1])
     if kind != "cnn":
         train, test = (train - mean) / scale, (test - mean) / scale
