@@ -519,6 +519,10 @@ def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
     with torch.no_grad():
         _, metrics = encoder_loss(model, batch)
     assert metrics["encoder/geometry"] < 0.8 * baseline  # beats predicting the mean
+    # stage 2's replayed batches hold no simulator geometry: the term is left out, not an error
+    with torch.no_grad():
+        _, replayed = encoder_loss(model, {k: v for k, v in batch.items() if k != "geometry"})
+    assert "encoder/geometry" not in replayed and np.isfinite(replayed["encoder/loss"])
     with pytest.raises(ValueError, match="geometry_weight"):
         SemanticEncoder(EncoderParams()).geometry(torch.zeros(1, 32, 64))
 

@@ -72,9 +72,10 @@ def encoder_loss(
     - ``no_td``: β_χ ``value_term`` + β commit
     - ``reconstruction``: ``reconstruction_term`` (in place of the TD term) + β_χ ``value_term``
       + β commit, x̂_t = ``reconstruct(z_t)``
-    - with ``geometry_weight`` β_g > 0, any variant adds β_g ``geometry_term`` (batch key
-      ``geometry``, (B, W, 2) metres: ``geometry_targets``). Not in the paper: an auxiliary
-      target that makes each code carry the obstacle geometry of its columns.
+    - with ``geometry_weight`` β_g > 0 and a batch that holds ``geometry`` ((B, W, 2) metres;
+      stage 1 only: stage 2's replay holds no simulator geometry), any variant adds
+      β_g ``geometry_term`` (``geometry_targets``). Not in the paper: an auxiliary target that
+      makes each code carry the obstacle geometry of its columns.
 
     The TD target z_{t+1} is the quantised next frame, the codebook vectors the server would
     receive. commit covers the frames encoded (t, and t+1 for the TD variants). Batch keys:
@@ -102,7 +103,7 @@ def encoder_loss(
         loss = loss + recon_loss
         metrics["encoder/recon"] = recon_loss.item()
         metrics["encoder/recon_mse"] = recon_loss.item() / batch["image"][0].numel()
-    if p.geometry_weight > 0:
+    if p.geometry_weight > 0 and "geometry" in batch:
         target = geometry_targets(batch["geometry"], p.grid_rows, p.grid_cols,
                                   p.geometry_scale_m)
         geometry_loss = geometry_term(model.geometry(z_t), target)
