@@ -20,7 +20,9 @@ knows it; the header carries no speed):
   ``codesK@SELECTOR``: the K that a non-learned selector picks (``saliency_topk``, ...); a
   ``#set`` suffix reads the codes with a permutation-invariant set network (per-token MLP,
   masked mean and max pooling, as ``method=bc`` and the RL learners' set encoders do) instead
-  of the flattened, position-ordered MLP.
+  of the flattened, position-ordered MLP; a ``+mem`` suffix (codes views) also gives the
+  controller the previous slot's view of the same kind (zeros at the first slot): one slot of
+  memory, which a reactive controller lacks and the RL learners' recurrent state has.
 
 Iteration 0 flies the oracle with action noise (as ``method=bc`` does); iteration i ≥ 1 flies
 the learner, handing each slot to the oracle with probability 0.5^i. After each iteration the
@@ -69,7 +71,8 @@ class Policy(nn.Module):
             self.body = nn.Sequential(nn.Linear(token_dim + 1, 128), nn.ReLU(),
                                       nn.Linear(128, 128), nn.ReLU())
         elif view.startswith("codes"):  # the token vectors, unsent ones zero, and the mask
-            self.body = nn.Sequential(nn.Flatten(), nn.Linear(32 * (token_dim + 1), 256),
+            slots = 2 if view.endswith("+mem") else 1
+            self.body = nn.Sequential(nn.Flatten(), nn.Linear(slots * 32 * (token_dim + 1), 256),
                                       nn.ReLU())
         width = 256 if view != "header" else 0
         self.head = nn.Sequential(nn.Linear(width + 7, 256), nn.ReLU(), nn.Linear(256, 256),
@@ -95,17 +98,31 @@ class View:
     """What the server sees of a frame, for one view: (seen, side) arrays."""
 
     def __init__(self, name: str, encoder, header, seed: int):
+        self.memory = name.endswith("+mem")
+        if self.memory and (not name.startswith("codes") or "#set" in name):
+            raise ValueError(f"view {name}: +mem applies to the flattened codes views")
+        name = name.removesuffix("+mem")
         self.name, self.encoder, self.header = name, encoder, header
         count, _, self.selector = name.removeprefix("codes").removesuffix("#set").partition("@")
         self.sent = int(count or 32) if name.startswith("codes") else 0
         self.rng = np.random.default_rng([seed, 0x5E1])
 
-    def __call__(self, images: np.ndarray, proprio: np.ndarray, previous: np.ndarray):
+    def __call__(self, images: np.ndarray, proprio: np.ndarray, previous: np.ndarray,
+                 before: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+        """``before``: the previous slot's (images, proprio, present 0/1) for a ``+mem`` view."""
         side = np.concatenate([header_features(proprio, self.header), previous], -1)
         if self.name == "header":
             return None, side.astype(np.float32)
         if self.name == "raw":
             return images, side.astype(np.float32)
+        seen = self._codes(images, proprio)
+        if self.memory:
+            past = self._codes(before[0], before[1]) * before[2][:, None, None]
+            seen = np.concatenate([seen, past.astype(np.float32)], 1)
+        return seen, side.astype(np.float32)
+
+    def _codes(self, images: np.ndarray, proprio: np.ndarray) -> np.ndarray:
+        """(F, N, D + 1): the sent tokens' vectors (unsent ones zero) and the 0/1 mask."""
         with torch.no_grad():
             image = torch.from_numpy(np.ascontiguousarray(images))
             codes = nearest_codes(self.encoder.encode(image, torch.from_numpy(proprio)),
@@ -120,12 +137,14 @@ class View:
         else:  # a random ``sent`` of the N tokens, as selector=random sends them
             for row in mask:
                 row[self.rng.choice(n, self.sent, replace=False)] = 1.0
-        return np.concatenate([vectors * mask, mask], -1), side.astype(np.float32)
+        return np.concatenate([vectors * mask, mask], -1)
 
 
-def act(policy: Policy, view: View, obs: dict, previous: np.ndarray) -> np.ndarray:
+def act(policy: Policy, view: View, obs: dict, previous: np.ndarray, before: dict) -> np.ndarray:
+    past = (before["image"][None], before["proprio"][None].astype(np.float32),
+            np.array([before["present"]], np.float32))
     seen, side = view(obs["image"][None], obs["proprio"][None].astype(np.float32),
-                      previous[None])
+                      previous[None], past)
     with torch.no_grad():
         seen = None if seen is None else torch.from_numpy(np.ascontiguousarray(seen))
         return policy(seen, torch.from_numpy(side))[0].numpy()
@@ -138,14 +157,17 @@ def fly(env, seed: int, view: View, policy: Policy | None, labeller: ReplanningO
     if labeller is not None:
         labeller.reset(info)
     previous, rows, done, ret, t = np.zeros(3, np.float32), [], False, 0.0, 0
+    before = {**obs, "present": 0.0}  # the slot before the first: nothing (its view is zeroed)
     while not done:
         label = labeller.label(info) if labeller is not None else None
         if policy is None or (label is not None and rng.random() < beta):
             action = np.clip(label + noise * rng.standard_normal(3), -1, 1)
         else:
-            action = act(policy, view, obs, previous)
+            action = act(policy, view, obs, previous, before)
         if label is not None:
-            rows.append((obs["image"], obs["proprio"], previous.copy(), label))
+            rows.append((obs["image"], obs["proprio"], previous.copy(), label, before["image"],
+                         before["proprio"], before["present"]))
+        before = {**obs, "present": 1.0}
         obs, reward, terminated, truncated, info = env.step(action.astype(np.float32))
         ret, t = ret + 0.99**t * reward, t + 1
         previous, done = action.astype(np.float32), terminated or truncated
@@ -171,8 +193,10 @@ def fit(policy: Policy, data: dict, steps: int, seed: int) -> float:
 
 
 def extend(data: dict, view: View, rows: list) -> dict:
-    images, proprio, previous, labels = (np.stack(c) for c in zip(*rows, strict=True))
-    seen, side = view(images, proprio.astype(np.float32), previous)
+    images, proprio, previous, labels, past_images, past_proprio, present = (
+        np.stack(c) for c in zip(*rows, strict=True))
+    seen, side = view(images, proprio.astype(np.float32), previous,
+                      (past_images, past_proprio.astype(np.float32), present.astype(np.float32)))
 
     def join(old, new):
         return new if old is None else np.concatenate([old, new])

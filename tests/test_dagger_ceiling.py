@@ -62,3 +62,26 @@ def test_the_header_view_sees_no_image():
     seen, side = view(image, proprio, np.zeros((2, 3), np.float32))
     assert seen is None
     assert np.allclose(side[0], side[1])
+
+
+def test_a_memory_view_adds_the_previous_slots_codes_and_zeroes_them_at_the_start():
+    torch.manual_seed(0)
+    encoder = SemanticEncoder(encoder_params_from_dict({"proprio_film": False})).eval()
+    view = dagger_ceiling.View("codes5@fixed_topk+mem", encoder, header_params("gps"), seed=0)
+    plain = dagger_ceiling.View("codes5@fixed_topk", encoder, header_params("gps"), seed=0)
+    env = UAVWorldEnv(WorldParams())
+    first, _ = env.reset(seed=3)
+    second = env.step(np.array([1.0, 0.5, 0.3], np.float32))[0]
+    images = np.stack([first["image"], second["image"]])
+    proprio = np.stack([first["proprio"], second["proprio"]]).astype(np.float32)
+    before = (images[[0, 0]], proprio[[0, 0]], np.array([0.0, 1.0], np.float32))
+    seen, _ = view(images, proprio, np.zeros((2, 3), np.float32), before)
+    now, _ = plain(images, proprio, np.zeros((2, 3), np.float32))
+    assert seen.shape == (2, 64, 65)
+    np.testing.assert_array_equal(seen[:, :32], now)
+    assert np.all(seen[0, 32:] == 0)  # the first slot has no past
+    np.testing.assert_array_equal(seen[1, 32:], now[0])  # the second sees the first
+    policy = dagger_ceiling.Policy("codes5@fixed_topk+mem", 64)
+    assert policy(torch.from_numpy(seen), torch.zeros(2, 7)).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"\+mem"):
+        dagger_ceiling.View("raw+mem", encoder, header_params("gps"), seed=0)
