@@ -266,26 +266,23 @@ def test_altitude_limit_holds_with_zero_vertical_speed():
     assert all(type(v) is float for v in (*info["pose"].values(), *info["command"].values()))
 
 
-def test_column_obstacles_see_the_blocking_wall_and_ignore_the_low_one_and_the_beacon():
+def test_column_obstacles_see_a_blocking_wall_and_ignore_a_low_one_and_the_beacon():
     """A 30 m wall 14 m ahead (its face at x = 114): the centre columns report that range and
     its top above the UAV. Lowered under the UAV it blocks nothing, and the goal beacon behind
     it is not an obstacle."""
     wall = (BOX, 115.0, 100.0, 1.0, 4.0, 0.0, 30.0)
-    low = (BOX, 120.0, 115.0, 3.0, 3.0, 0.0, 5.0)
     env = UAVWorldEnv()
-    env.reset(options={"layout": scene([wall, low]), "start_yaw_rad": 0.0})
-
+    env.reset(options={"layout": scene([wall]), "start_yaw_rad": 0.0})
     geometry = env.column_obstacles()  # (W, 2)
     w = geometry.shape[0]
     centre = geometry[w // 2 - 1:w // 2 + 1]
-    cam = env.camera
-    cos_centre = np.cos(cam.col_offset[w // 2])
-    np.testing.assert_allclose(centre[:, 0], 14.0 / cos_centre, rtol=1e-6)
+    np.testing.assert_allclose(centre[:, 0], 14.0 / np.cos(env.camera.col_offset[w // 2]),
+                               rtol=1e-6)
     z_m = float(env.observation()["proprio"][3])
     np.testing.assert_allclose(centre[:, 1], 30.0 - z_m, rtol=1e-9)
     # Lowered to 5 m, under the UAV, the wall blocks nothing: past it lie the goal beacon (not an
     # obstacle) and the fence 100 m away, beyond the 90 m view range.
-    env.reset(options={"layout": scene([(*wall[:6], 5.0), low]), "start_yaw_rad": 0.0})
+    env.reset(options={"layout": scene([(*wall[:6], 5.0)]), "start_yaw_rad": 0.0})
     np.testing.assert_array_equal(env.column_obstacles()[w // 2 - 1:w // 2 + 1],
                                   [[90.0, 0.0], [90.0, 0.0]])
     assert geometry.shape == (env.params.camera.width_px, 2) and np.all(geometry[:, 0] > 0)

@@ -112,6 +112,7 @@ def load_episode(path: Path, episode: int | None = None) -> LoggedEpisode:
                         f"for length {summary['length']}; the log is damaged")
     config = yaml.safe_load(log.metadata.get("config", {}).get("yaml", "")) or {}
     world, base_station = _logged_world(path, config)
+    # As methods.base.token_grid reads it; not imported, because the methods pull in torch.
     encoder = config.get("encoder") or {}
     grid = int(encoder.get("grid_rows", 4)), int(encoder.get("grid_cols", 8))
     return LoggedEpisode(path, world, base_station, summary, steps, grid)
