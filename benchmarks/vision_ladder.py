@@ -7,8 +7,9 @@
 The run's stored ``config.yaml`` is loaded and only three settings change: the selector
 (``random``, or ``all`` for 32), the budget (the header's bits plus 8 bits per token, so that
 exactly k tokens fit) and the channel (``ideal`` by default, so that nothing is lost). The
-actor flies: ``eval.plan.samples`` is set to 0, because the stored config holds the eval
-settings of the run directory's last ``wmcdt eval``, a planned one included. Every k
+actor flies: ``eval.plan.samples`` is set to 0, because a run directory evaluated before
+``wmcdt eval`` stopped rewriting config.yaml holds that evaluation's settings, a planned one
+included. Every k
 plays the same evaluation episodes (the run's ``eval.seed_base`` onward), and so do the floor
 (``goal_seeker``) and the ceiling (``oracle``) rows. Nothing is written into the run directory.
 A controller that uses its eyes gains success as k grows; one that does not stays flat near

@@ -58,6 +58,18 @@ def test_eval_writes_config_and_log_and_prints_summary(runner, runs_root):
     assert "config" in log.metadata and "versions" in log.metadata
 
 
+def test_eval_keeps_the_run_directory_config(runner, runs_root):
+    """config.yaml records the run; a later evaluation's settings stay in its own log only."""
+    assert invoke(runner, "eval", "--episodes", "2", "method=oracle").exit_code == 0
+    path = runs_root / RUN / "config.yaml"
+    before = path.read_text()
+    result = invoke(runner, "eval", "--episodes", "3", "--force", "method=oracle")
+    assert result.exit_code == 0, result.output
+    assert path.read_text() == before and "episodes: 2" in before
+    log = read_topics(runs_root / RUN / "eval-budget=96.mcap", ["/episode"])
+    assert len(log.records["/episode"]) == 3 and "episodes: 3" in log.metadata["config"]["yaml"]
+
+
 def test_logged_returns_match_the_steps(runner, runs_root):
     assert invoke(runner, "eval", "--episodes", "2", "method=random").exit_code == 0
     log = read_topics(runs_root / "default/random/budget=96/seed=0/eval-budget=96.mcap")

@@ -199,7 +199,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
 
     with disk_full_is_user_error(needed, "run the same command again with --force (it "
                                  "replaces the partial log)"):
-        claim_run_dir(run_dir, cfg, force=bool(cfg.force))
+        claim_run_dir(run_dir, cfg, force=bool(cfg.force), keep_config=True)
         path.unlink(missing_ok=True)
         _play(cfg, world, agent, channel, path, progress, episodes)
     if path != final:

@@ -114,10 +114,17 @@ def check_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> None:
                         "experiment_name=... or --run DIR, or pass --force")
 
 
-def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> Path:
-    """Create ``run_dir`` and write its ``config.yaml`` (after ``check_run_dir``)."""
+def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool, keep_config: bool = False) -> Path:
+    """Create ``run_dir`` and write its ``config.yaml`` (after ``check_run_dir``).
+
+    ``keep_config`` (``wmcdt eval``) leaves an existing config.yaml as it is: it records how
+    the run was trained, and an evaluation's own settings live in its log's metadata, so a
+    later tool that rebuilds the run from config.yaml gets the trained run, not the settings of
+    whichever evaluation came last (a planned one, say)."""
     check_run_dir(run_dir, cfg, force)
     path = run_dir / "config.yaml"
+    if keep_config and path.is_file():
+        return path
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
