@@ -2,7 +2,8 @@
 
     python benchmarks/belief_dagger.py --run runs/EXP/wmcdt-civ/budget=96/seed=S
         [--iterations 18] [--episodes 60] [--eval-episodes 100] [--channel ideal]
-        [--seed S] [--set KEY=VALUE ...] [--out docs/dagger/belief_EXP_seedS.json]
+        [--seed S] [--set KEY=VALUE ...] [--fresh-twin "k=v,..." [--twin-updates 3000]]
+        [--out docs/dagger/belief_EXP_seedS.json]
 
 The question it answers: when WM-CDT's actor flies worse than imitation of the oracle from the
 same tokens (``dagger_ceiling.py``), is the information lost in the twin's filtered belief
@@ -18,6 +19,12 @@ each iteration). The twin, encoder and gate stay frozen. ``--set`` changes the r
 configuration for every row (dotted keys, YAML values): ``--set budget=272 --set
 eval.selector=all`` sends all 32 tokens and the header, the belief's ceiling.
 
+``--fresh-twin`` asks whether another twin would filter a better belief from the same data: a
+twin with the run's ``twin`` settings changed by the given ``TwinParams`` fields ("" for none:
+the control) is trained from scratch on the first 80 % of the run's checkpointed replay
+(``probe_twin.train_twin``: the learner's ELBO, batch and optimiser, ``--twin-updates``
+updates) and replaces the run's twin for the belief rows; the ``actor`` row stays the run's.
+
 Evaluation flies the fitted controller alone on the run's evaluation episodes (``eval.seed_base``
 onward), next to the run's own actor, ``goal_seeker`` (floor) and the oracle (ceiling) on the
 same episodes and channel. Reading it against the DAgger view of the same budget:
@@ -30,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import time
 from pathlib import Path
 
@@ -37,6 +45,7 @@ import numpy as np
 import torch
 import yaml
 from dagger_ceiling import TRAIN_SEED_BASE, fit, summarise
+from probe_twin import load, train_twin
 from torch import nn
 from vision_ladder import play, variant
 
@@ -44,6 +53,7 @@ from wmcdt_cli.evaluate import agent_seed, build_components
 from wmcdt_cli.loop import EpisodeSpec, run_episode
 from wmcdt_cli.methods.oracle import ReplanningOracle
 from wmcdt_cli.runlog import MemorySink, RunLog
+from wmcdt_cli.twin import twin_params_from_dict
 from wmcdt_cli.world import UAVWorldEnv
 
 
@@ -107,10 +117,27 @@ def fly(cfg, env, agent, episodes: list[int], first: int) -> list[dict]:
     return rows
 
 
+def fresh_twin(run_dir: Path, cfg, overrides: str, updates: int, seed: int):
+    """A twin of the run's settings with ``overrides`` (k=v,...), trained on the first 80 % of
+    the run's replay as encoded by the run's frozen encoder (``--fresh-twin``)."""
+    fields = dict(item.split("=", 1) for item in overrides.split(",") if item)
+    settings = {**dict(cfg.twin), **{k: yaml.safe_load(v) for k, v in fields.items()}}
+    data, tokens, positions = load(run_dir)
+    split = int(len(data["reward_in"]) * 0.8)
+    start = time.perf_counter()
+    twin = train_twin(twin_params_from_dict(settings), data, tokens, positions, split, updates,
+                      seed)
+    print(f"fresh twin ({overrides or 'the run settings'}): {updates} updates on {split} slots "
+          f"in {time.perf_counter() - start:.0f} s", flush=True)
+    return twin
+
+
 def dagger(cfg, run_dir: Path, args, eval_seeds: list[int]) -> dict:
     torch.manual_seed(args.seed)
     world, base, channel = build_components(cfg, run_dir)
     base.prepare(log=lambda _: None)
+    if args.fresh_twin is not None:
+        base.model.twin = fresh_twin(run_dir, cfg, args.fresh_twin, args.twin_updates, args.seed)
     env, rng = UAVWorldEnv(world, channel=channel), np.random.default_rng([args.seed, 0xBD])
     policy = BeliefPolicy(base.model.twin.initial(1).features().shape[-1])
     labeller, data, curve = ReplanningOracle(world), {}, []
@@ -146,6 +173,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a change to the run's stored config, e.g. eval.selector=all")
+    parser.add_argument("--fresh-twin", default=None, metavar="k=v,...",
+                        help="a freshly trained twin with these TwinParams changes ('' none)")
+    parser.add_argument("--twin-updates", type=int, default=3000)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -157,7 +187,7 @@ def main() -> None:
     eval_seeds = [int(cfg.eval.seed_base) + i for i in range(args.eval_episodes)]
     flags = {k: v for k, v in vars(args).items() if v is not None and k != "set"}
     out = {"command": "python benchmarks/belief_dagger.py " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in flags.items())
+        f"--{k.replace('_', '-')} {shlex.quote(str(v))}" for k, v in flags.items())
         + "".join(f" --set {pair}" for pair in args.set)}
     out["actor"] = play(cfg, args.run, args.eval_episodes)
     print("actor", out["actor"], flush=True)

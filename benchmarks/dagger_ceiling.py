@@ -31,6 +31,12 @@ default evaluation episodes (env seeds ``eval.seed_base`` onward), with ``goal_s
 the oracle on the same episodes as floor and ceiling. A gap between ``raw`` and ``header``
 says how much the camera can be worth; a gap between ``raw`` and ``codes``, what the tokeniser
 loses.
+
+``--seed`` seeds DAgger (its flights, the fits, the random selections); the code views read
+the stage-1 encoder of the composed config, seed 0's unless ``--encoder`` says otherwise. To
+compare with a training run of seed S, read the encoder that run trained on:
+``--encoder encoder.proprio_film=false,seed=S`` (the stage-1 seed moves these ceilings by up
+to 16 points: docs/results.md, "The twin's belief as a view").
 """
 
 from __future__ import annotations
