@@ -10,7 +10,7 @@ import torch
 from typer.testing import CliRunner
 
 from wmcdt_cli.cli import app
-from wmcdt_cli.pretrain import pretrained_encoder
+from wmcdt_cli.pretrain import pretrained_encoder, train_stage1
 from wmcdt_cli.runlog import read_topics
 
 # Small enough for the test suite; the defaults (5e4 transitions, 2000 updates) are benchmarked.
@@ -80,6 +80,24 @@ def test_encoder_pretraining_is_deterministic(tmp_path):
     a = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path / "a").model
     b = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path / "b").model
     assert all(torch.equal(t, b.state_dict()[k]) for k, t in a.state_dict().items())
+
+
+def test_stage1_data_seed_separates_the_data_from_the_initialisation(tmp_path):
+    """``train_stage1`` with no data seed is the artifact's encoder; a data seed changes the
+    exploration data only: the held-out data (and so its figures) follow it, not the init."""
+    encoder, pretrain = {"name": "default"}, {"transitions": 400, "steps": 3}
+    artifact = pretrained_encoder(WORLD, encoder, pretrain, 0, 0.99, tmp_path).model
+
+    def build(seed, data_seed):
+        return train_stage1(WORLD, encoder, pretrain, seed, 0.99, data_seed=data_seed)
+
+    same, _, _ = build(0, None)
+    assert all(torch.equal(t, same.state_dict()[k]) for k, t in artifact.state_dict().items())
+    explicit, _, report = build(0, 0)
+    assert all(torch.equal(t, explicit.state_dict()[k]) for k, t in same.state_dict().items())
+    moved, _, other = build(0, 1)
+    assert any(not torch.equal(t, moved.state_dict()[k]) for k, t in same.state_dict().items())
+    assert other["held_out"]["encoder/loss"] != report["held_out"]["encoder/loss"]
 
 
 @pytest.mark.slow

@@ -94,14 +94,26 @@ def pretrained_encoder(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, s
 
 def _build(directory: Path, identity: dict, world_cfg: dict, encoder_cfg: dict,
            pretrain_cfg: dict, seed: int, gamma: float, log) -> EncoderArtifact:
+    model, lengths, report = train_stage1(world_cfg, encoder_cfg, pretrain_cfg, seed, gamma, log)
+    _save(directory, identity, model, lengths, report)
+    return EncoderArtifact(model, directory, lengths, built=True)
+
+
+def train_stage1(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
+                 gamma: float, log=lambda _: None, data_seed: int | None = None):
+    """Stage 1 without an artifact: (encoder in eval mode, code lengths, report). ``data_seed``
+    (default ``seed``) seeds the exploration data and its split apart from the network's
+    initialisation and batches, so that a benchmark can tell which of the two an encoder's
+    quality comes from; the artifacts always use one seed for both."""
     params = encoder_params_from_dict(encoder_cfg)
     settings = PretrainParams(**pretrain_cfg)
     env = UAVWorldEnv(world_params_from_dict(world_cfg))
+    data_seed = seed if data_seed is None else data_seed
     log(f"collecting {settings.transitions} exploration transitions")
     with work_bar("stage 1: exploration transitions", settings.transitions) as advance:
-        data = collect_exploration_data(CountingEnv(env, advance), settings.transitions, seed,
-                                        gamma, geometry=params.geometry_weight > 0)
-    train, held_out = split_by_episode(data, settings.held_out_fraction, seed)
+        data = collect_exploration_data(CountingEnv(env, advance), settings.transitions,
+                                        data_seed, gamma, geometry=params.geometry_weight > 0)
+    train, held_out = split_by_episode(data, settings.held_out_fraction, data_seed)
     torch.manual_seed(seed)
     model = SemanticEncoder(params)
     log(f"training the {params.variant} encoder for {settings.steps} updates")
@@ -115,9 +127,8 @@ def _build(directory: Path, identity: dict, world_cfg: dict, encoder_cfg: dict,
     model.eval()
     evaluation = evaluate_encoder(model, held_out)
     lengths = entropy_code_lengths(_code_counts(model, train, params.codebook_size))
-    _save(directory, identity, model, lengths, {"history": history, "held_out": evaluation,
-                                                "pretrain": asdict(settings)})
-    return EncoderArtifact(model, directory, lengths, built=True)
+    return model, lengths, {"history": history, "held_out": evaluation,
+                            "pretrain": asdict(settings)}
 
 
 @torch.no_grad()
