@@ -47,12 +47,10 @@ import yaml
 from dagger_ceiling import TRAIN_SEED_BASE, fit, summarise
 from probe_twin import load, train_twin
 from torch import nn
-from vision_ladder import play, variant
+from vision_ladder import fly, play, variant
 
-from wmcdt_cli.evaluate import agent_seed, build_components
-from wmcdt_cli.loop import EpisodeSpec, run_episode
+from wmcdt_cli.evaluate import build_components
 from wmcdt_cli.methods.oracle import ReplanningOracle
-from wmcdt_cli.runlog import MemorySink, RunLog
 from wmcdt_cli.twin import twin_params_from_dict
 from wmcdt_cli.world import UAVWorldEnv
 
@@ -101,20 +99,6 @@ class BeliefDaggerAgent:
             self.rows.append((feat[0].numpy().copy(), np.asarray(label, np.float32)))
         action = action.astype(np.float32)
         return {**state, "action": torch.from_numpy(action)[None]}, action, extra
-
-
-def fly(cfg, env, agent, episodes: list[int], first: int) -> list[dict]:
-    """``episodes`` env seeds played by ``agent`` (episode indices from ``first``)."""
-    rows = []
-    with RunLog([MemorySink()]) as log:
-        for i, env_seed in enumerate(episodes):
-            spec = EpisodeSpec(episode=first + i, env_seed=env_seed,
-                               agent_seed=agent_seed(cfg.seed, first + i), mode="eval",
-                               method=agent.name, selector=agent.selector_name,
-                               budget=int(cfg.budget), seed=int(cfg.seed),
-                               gamma=float(cfg.gamma), n_tokens=int(cfg.tokens.n))
-            rows.append(run_episode(env, agent, log, spec, 0))
-    return rows
 
 
 def fresh_twin(run_dir: Path, cfg, overrides: str, updates: int, seed: int):

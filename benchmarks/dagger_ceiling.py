@@ -312,18 +312,25 @@ def main() -> None:
                                  cfg["gamma"], args.runs_root, print).model.eval()
     header = header_params(cfg["tokens"]["header"])
     eval_seeds = [int(cfg["eval"]["seed_base"]) + i for i in range(args.eval_episodes)]
+    measure({"command": "python benchmarks/dagger_ceiling.py " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None)},
+        world, encoder, header, args, eval_seeds)
+
+
+def measure(out: dict, world, encoder, header, args, eval_seeds: list[int]) -> dict:
+    """``out`` with the floor, the ceiling and DAgger of every ``args.views`` on ``encoder``,
+    written to ``args.out`` (if given) after each view."""
     env = UAVWorldEnv(world)
-    out = {"command": "python benchmarks/dagger_ceiling.py " + " ".join(
-               f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
-           "floor": summarise([fly_agent(env, s, GoalSeekerAgent()) for s in eval_seeds]),
-           "ceiling": summarise([fly_agent(env, s, OracleAgent(world)) for s in eval_seeds]),
-           "views": {}}
+    out["floor"] = summarise([fly_agent(env, s, GoalSeekerAgent()) for s in eval_seeds])
+    out["ceiling"] = summarise([fly_agent(env, s, OracleAgent(world)) for s in eval_seeds])
+    out["views"] = {}
     print("floor", out["floor"], "ceiling", out["ceiling"], flush=True)
     for name in args.views.split(","):
         out["views"][name] = dagger(name, world, encoder, header, args, eval_seeds)
         print(name, out["views"][name]["eval"], flush=True)
         if args.out:
-            args.out.write_text(json.dumps(out, indent=1))
+            args.out.write_text(json.dumps(out, indent=1, default=float))
+    return out
 
 
 if __name__ == "__main__":

@@ -19,19 +19,16 @@ encoder.proprio_film=false,seed=S``) tells the data from the initialisation.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import torch
-from dagger_ceiling import DEFAULT_ENCODER, dagger, fly_agent, summarise
+from dagger_ceiling import DEFAULT_ENCODER, measure
 from probe_tokens import compose_cfg
 
-from wmcdt_cli.methods.goal_seeker import GoalSeekerAgent
-from wmcdt_cli.methods.oracle import OracleAgent
 from wmcdt_cli.pretrain import train_stage1
 from wmcdt_cli.semantics import header_params
-from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
+from wmcdt_cli.world import world_params_from_dict
 
 
 def main() -> None:
@@ -59,19 +56,9 @@ def main() -> None:
     held_out = {k: v for k, v in report["held_out"].items() if not isinstance(v, (list, dict))}
     print(f"stage 1 in {time.perf_counter() - start:.0f} s; held out: {held_out}", flush=True)
     eval_seeds = [int(cfg["eval"]["seed_base"]) + i for i in range(args.eval_episodes)]
-    env = UAVWorldEnv(world)
-    out = {"command": "python benchmarks/encoder_seeds.py " + " ".join(
-               f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
-           "stage1_held_out": held_out,
-           "floor": summarise([fly_agent(env, s, GoalSeekerAgent()) for s in eval_seeds]),
-           "ceiling": summarise([fly_agent(env, s, OracleAgent(world)) for s in eval_seeds]),
-           "views": {}}
-    for name in args.views.split(","):
-        out["views"][name] = dagger(name, world, encoder, header_params("gps"), args, eval_seeds)
-        print(name, out["views"][name]["eval"], flush=True)
-        if args.out:
-            args.out.write_text(json.dumps(out, indent=1, default=float) + "\n")
-
+    measure({"command": "python benchmarks/encoder_seeds.py " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
+        "stage1_held_out": held_out}, world, encoder, header_params("gps"), args, eval_seeds)
 
 if __name__ == "__main__":
     main()

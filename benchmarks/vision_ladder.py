@@ -36,20 +36,29 @@ from wmcdt_cli.world import UAVWorldEnv
 def play(cfg, run_dir: Path, episodes: int) -> dict:
     world, agent, channel = build_components(cfg, run_dir)
     agent.prepare(log=lambda _: None)
-    env, rows = UAVWorldEnv(world, channel=channel), []
-    with RunLog([MemorySink()]) as log:
-        for i in range(episodes):
-            spec = EpisodeSpec(episode=i, env_seed=int(cfg.eval.seed_base) + i,
-                               agent_seed=agent_seed(cfg.seed, i), mode="eval",
-                               method=agent.name, selector=agent.selector_name,
-                               budget=int(cfg.budget), seed=int(cfg.seed), gamma=float(cfg.gamma),
-                               n_tokens=int(cfg.tokens.n))
-            rows.append(run_episode(env, agent, log, spec, 0))
+    env = UAVWorldEnv(world, channel=channel)
+    seeds = [int(cfg.eval.seed_base) + i for i in range(episodes)]
+    rows = fly(cfg, env, agent, seeds)
     n = len(rows)
     return {"success": sum(r["success"] for r in rows) / n,
             "collision": sum(r["collision"] for r in rows) / n,
             "discounted_return": sum(r["discounted_return"] for r in rows) / n,
             "bits_per_slot": sum(r["bits"] for r in rows) / max(sum(r["length"] for r in rows), 1)}
+
+
+def fly(cfg, env, agent, env_seeds: list[int], first: int = 0) -> list[dict]:
+    """The ``/episode`` records of ``agent`` on ``env_seeds`` (episode indices from ``first``),
+    logged to memory only, as ``wmcdt eval`` plays them."""
+    rows = []
+    with RunLog([MemorySink()]) as log:
+        for i, env_seed in enumerate(env_seeds):
+            spec = EpisodeSpec(episode=first + i, env_seed=env_seed,
+                               agent_seed=agent_seed(cfg.seed, first + i), mode="eval",
+                               method=agent.name, selector=agent.selector_name,
+                               budget=int(cfg.budget), seed=int(cfg.seed), gamma=float(cfg.gamma),
+                               n_tokens=int(cfg.tokens.n))
+            rows.append(run_episode(env, agent, log, spec, 0))
+    return rows
 
 
 def variant(base: dict, **changes) -> OmegaConf:
