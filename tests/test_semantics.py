@@ -532,3 +532,43 @@ def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
     old = {"proprio_film": False, "grid_rows": 4}
     assert key({**old, "geometry_weight": 0.0, "geometry_scale_m": (90.0, 40.0)}) == key(old)
     assert key({**old, "geometry_weight": 10.0}) != key(old)
+
+
+def test_the_event_term_learns_crashes_ahead_and_leaves_the_default_key_alone():
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+    from wmcdt_cli.semantics.data import collect_exploration_data
+    from wmcdt_cli.semantics.losses import encoder_loss, event_term
+
+    data = collect_exploration_data(UAVWorldEnv(), 1500, seed=2)
+    slots, final = data["collision_slots"], data["next_index"] < 0
+    crashed = np.isfinite(slots)
+    assert crashed.any() and (~crashed).any()
+    # within a crashed episode the count runs down to 0 on the crash's final frame
+    assert np.all(slots[final & crashed] == 0)
+    rows = np.flatnonzero(~final & crashed)
+    nxt = data["next_index"][rows]
+    np.testing.assert_array_equal(slots[rows] - 1, slots[nxt])
+    # balanced: a constant logit costs ln 2 whatever the class shares
+    crash = torch.tensor([True, False, False, False])
+    assert float(event_term(torch.zeros(4), crash)) == pytest.approx(np.log(2))
+    assert float(event_term(torch.tensor([5.0, -5, -5, -5]), crash)) < 0.01
+    torch.manual_seed(0)
+    model = SemanticEncoder(EncoderParams(event_weight=1.0))
+    history = train_encoder(model, data, 120, 64, seed=0)
+    first, last = history[0]["encoder/event"], np.mean([h["encoder/event"] for h in history[-3:]])
+    assert last < first
+    with torch.no_grad():
+        batch = make_batch(data, np.flatnonzero(~final)[:64])
+        _, replayed = encoder_loss(model, {k: v for k, v in batch.items()
+                                           if k != "collision_slots"})
+    assert "encoder/event" not in replayed  # stage 2's replay holds no labels
+    with pytest.raises(ValueError, match="event_weight"):
+        SemanticEncoder(EncoderParams()).event_logit(torch.zeros(1, 32, 64))
+
+    def key(encoder):
+        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
+
+    assert key({"grid_rows": 4, "event_weight": 0.0, "event_horizon_slots": 4}) == key(
+        {"grid_rows": 4})
+    assert key({"grid_rows": 4, "event_weight": 1.0}) != key({"grid_rows": 4})

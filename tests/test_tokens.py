@@ -203,3 +203,33 @@ def test_the_server_view_has_a_header_position_only_when_packets_carry_one():
     assert tokens.shape[:2] == (2, 32) and mask.shape == (2, 32)
     tokens, mask = server_view(encoder, codes, received, header, arrived, with_header=True)
     assert tokens.shape[:2] == (2, 33) and mask[:, 32].tolist() == [1.0, 0.0]
+
+
+def test_stage1_value_gamma_sets_the_value_target_discount_and_keeps_the_default_key(tmp_path):
+    """``encoder.value_gamma`` discounts stage 1's value target G_t (the value head's output
+    affine is fitted to those returns); null is the task's γ and the artifact key of before."""
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+    from wmcdt_cli.semantics import EncoderParams
+    from wmcdt_cli.semantics.data import collect_exploration_data, split_by_episode
+    from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
+
+    pretrain = {"transitions": 400, "steps": 0, "held_out_fraction": 0.25}
+    model, _, _ = train_stage1(WORLD, {"value_gamma": 0.5}, pretrain, 0, 0.99)
+    data = collect_exploration_data(UAVWorldEnv(world_params_from_dict(WORLD)), 400, 0, 0.5)
+    train, _ = split_by_episode(data, 0.25, 0)
+    rows = train["next_index"] >= 0
+    assert float(model.return_offset) == pytest.approx(float(train["ret"][rows].mean()), rel=1e-5)
+    default, _, _ = train_stage1(WORLD, {}, pretrain, 0, 0.99)
+    assert float(default.return_scale) > float(model.return_scale)  # the longer horizon
+    with pytest.raises(ValueError, match="value_gamma"):
+        EncoderParams(value_gamma=0.0)
+    runner = CliRunner(env={"WMCDT_RUNS_ROOT": str(tmp_path)})
+    result = runner.invoke(app, ["eval", "encoder.value_gamma=1.5", "method=goal_seeker"])
+    assert result.exit_code == 2 and "encoder.value_gamma=1.5 is out of range" in result.stderr
+
+    def key(encoder):
+        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
+
+    assert key({"grid_rows": 4, "value_gamma": None}) == key({"grid_rows": 4})
+    assert key({"grid_rows": 4, "value_gamma": 0.9}) != key({"grid_rows": 4})

@@ -61,7 +61,8 @@ class EncoderArtifact:
 # Encoder fields added after artifacts existed, at the value that builds the older network:
 # left out of the identity there, so that an artifact of the same network keeps its key.
 NEUTRAL_ENCODER_FIELDS = {"context_rows": 0, "context_cols": 0, "geometry_weight": 0.0,
-                          "geometry_scale_m": [90.0, 40.0]}
+                          "geometry_scale_m": [90.0, 40.0], "value_gamma": None,
+                          "event_weight": 0.0, "event_horizon_slots": 4}
 
 
 def encoder_identity(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: int,
@@ -112,7 +113,8 @@ def train_stage1(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: i
     log(f"collecting {settings.transitions} exploration transitions")
     with work_bar("stage 1: exploration transitions", settings.transitions) as advance:
         data = collect_exploration_data(CountingEnv(env, advance), settings.transitions,
-                                        data_seed, gamma, geometry=params.geometry_weight > 0)
+                                        data_seed, value_gamma(params, gamma),
+                                        geometry=params.geometry_weight > 0)
     train, held_out = split_by_episode(data, settings.held_out_fraction, data_seed)
     torch.manual_seed(seed)
     model = SemanticEncoder(params)
@@ -129,6 +131,11 @@ def train_stage1(world_cfg: dict, encoder_cfg: dict, pretrain_cfg: dict, seed: i
     lengths = entropy_code_lengths(_code_counts(model, train, params.codebook_size))
     return model, lengths, {"history": history, "held_out": evaluation,
                             "pretrain": asdict(settings)}
+
+
+def value_gamma(params, gamma: float) -> float:
+    """The discount of stage 1's value target G_t: ``encoder.value_gamma``, else the task's γ."""
+    return gamma if params.value_gamma is None else float(params.value_gamma)
 
 
 @torch.no_grad()

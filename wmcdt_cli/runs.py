@@ -24,7 +24,8 @@ VOLATILE_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_di
 # reproduces the code from before it: an older config.yaml that lacks one matches a new config
 # holding that value, and no other. A key whose default changes what a run does is never listed
 # here: the runs stored before it are a different configuration.
-ADDED_KEYS = {"method.replay_value_weight": 0.0}
+ADDED_KEYS = {"method.replay_value_weight": 0.0, "encoder.value_gamma": None,
+              "encoder.event_weight": 0.0, "encoder.event_horizon_slots": 4}
 
 
 def stored_identity(cfg: dict) -> dict:

@@ -19,7 +19,10 @@ context_rows: 0          # token context in grid cells each side (0, 0: non-over
 context_cols: 0
 geometry_weight: 0.0      # stage-1 geometry term: each token predicts its columns' nearest obstacle (0: the paper's L_enc; docs/tokens.md)
 geometry_scale_m: [90.0, 40.0]   # its units: the view range and the world's ceiling
+event_weight: 0.0         # stage-1 event term: the tokens predict a crash within event_horizon_slots (0: off; docs/tokens.md)
+event_horizon_slots: 4
 value_weight: 0.5
+value_gamma: null         # discount of the stage-1 value target (null: the task's gamma; docs/tokens.md)
 commitment_weight: 0.25
 ema_decay: 0.99
 ema_epsilon: 1.0e-05

@@ -11,6 +11,9 @@ Layout of a dataset (a dict of NumPy arrays, T rows, one row per *frame*):
 | ``ret`` | (T,) float32 | G_t = Σ_k γ^k r_{t+k} within the episode (0 on final frames) |
 | ``next_index`` | (T,) int64 | row of o_{t+1}, or -1 when the frame has no successor |
 | ``episode`` | (T,) int64 | episode number |
+| ``collision_slots`` | (T,) float32 | slots from this frame to its episode's collision (1: the
+  next step crashes; 0 on the crash's own final frame), +inf when the episode does not end in
+  a collision; the label of stage 1's event term |
 | ``geometry`` | (T, W, 2) float32 | only with ``geometry=True``: per image column, the range (m)
   to the nearest obstacle blocking level flight and its top above the UAV (m)
   (``UAVWorldEnv.column_obstacles``); privileged targets of stage 1's geometry term |
@@ -23,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-FRAME_KEYS = ("image", "proprio", "action", "reward", "ret", "next_index", "episode")
+FRAME_KEYS = ("image", "proprio", "action", "reward", "ret", "next_index", "episode",
+              "collision_slots")
 
 
 def monte_carlo_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -62,9 +66,10 @@ class SmoothRandomPolicy:
 
 
 def _run_episode(env, rng, budget: int, policy, reset_seed,
-                 geometry: bool = False) -> tuple[list, list, list]:
-    """One episode of at most ``budget`` steps: (observations, actions, rewards); with
-    ``geometry`` each observation also holds the env's ``column_obstacles()``."""
+                 geometry: bool = False) -> tuple[list, list, list, bool]:
+    """One episode of at most ``budget`` steps: (observations, actions, rewards, whether it
+    ended in a collision); with ``geometry`` each observation also holds the env's
+    ``column_obstacles()``."""
     def observed(obs):
         return {**obs, "geometry": env.column_obstacles()} if geometry else obs
 
@@ -79,7 +84,7 @@ def _run_episode(env, rng, budget: int, policy, reset_seed,
         rewards.append(reward)
         if terminated or truncated:
             break
-    return observations, actions, rewards
+    return observations, actions, rewards, bool(terminated and info["collision"])
 
 
 def collect_exploration_data(
@@ -100,7 +105,7 @@ def collect_exploration_data(
     frames: dict[str, list] = {k: [] for k in (*FRAME_KEYS, *(("geometry",) if geometry else ()))}
     episode, remaining = 0, n_transitions
     while remaining > 0:
-        observations, actions, rewards = _run_episode(
+        observations, actions, rewards, collided = _run_episode(
             env, rng, remaining, policy, seed if episode == 0 else None, geometry
         )
         start, steps = len(frames["image"]), len(actions)
@@ -114,6 +119,7 @@ def collect_exploration_data(
             frames["ret"].append(0.0 if final else returns[i])
             frames["next_index"].append(-1 if final else start + i + 1)
             frames["episode"].append(episode)
+            frames["collision_slots"].append(steps - i if collided else np.inf)
             if geometry:
                 frames["geometry"].append(obs["geometry"])
         remaining -= steps
@@ -123,7 +129,7 @@ def collect_exploration_data(
 
 def _stack(frames: dict[str, list]) -> dict[str, np.ndarray]:
     dtypes = {"reward": np.float32, "ret": np.float32, "next_index": np.int64, "episode": np.int64,
-              "geometry": np.float32}
+              "geometry": np.float32, "collision_slots": np.float32}
     return {k: np.asarray(v, dtype=dtypes.get(k)) for k, v in frames.items()}
 
 

@@ -103,6 +103,7 @@ class SemanticEncoder(nn.Module):
         self.value_token = nn.Sequential(nn.Linear(d, hidden), nn.ELU())
         self.value_out = nn.Sequential(nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
         self.geometry_head = _mlp(d, hidden, 2) if p.geometry_weight > 0 else None
+        self.event_head = _mlp(d, hidden, 1) if p.event_weight > 0 else None
         patch = math.prod(p.token_patch_px)
         self.decoder = _mlp(d, hidden, patch * 3) if p.variant == "reconstruction" else None
         if not p.trainable:
@@ -193,6 +194,17 @@ class SemanticEncoder(nn.Module):
         if self.geometry_head is None:
             raise ValueError("geometry() needs EncoderParams.geometry_weight > 0")
         return self.geometry_head(self.tokens(z_q))
+
+    def event_logit(self, z_q: Tensor) -> Tensor:
+        """Logit that a crash follows within ``event_horizon_slots``: (B, N, D) → (B,).
+
+        Each token scores its own patch and the frame's logit is their log-mean-exp, a soft
+        maximum: one patch with an obstacle ahead is enough, and the head cannot hide the
+        evidence in a pooled average of 32 mostly empty patches."""
+        if self.event_head is None:
+            raise ValueError("event_logit() needs EncoderParams.event_weight > 0")
+        scores = self.event_head(self.tokens(z_q)).squeeze(-1)  # (B, N)
+        return torch.logsumexp(scores, dim=-1) - math.log(scores.shape[-1])
 
     @torch.no_grad()
     def set_return_statistics(self, mean: float, std: float) -> None:

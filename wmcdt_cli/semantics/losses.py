@@ -60,6 +60,16 @@ def geometry_term(prediction: Tensor, target: Tensor) -> Tensor:
     return (prediction - target).pow(2).sum((1, 2)).mean()
 
 
+def event_term(logit: Tensor, crash: Tensor) -> Tensor:
+    """Class-balanced BCE: ½ mean over the crash frames + ½ mean over the others (a class
+    absent from the batch is left out), so that the rare crashes (~10 % of frames) weigh as
+    much as the safe frames."""
+    losses = torch.nn.functional.binary_cross_entropy_with_logits(
+        logit, crash.to(logit.dtype), reduction="none")
+    parts = [losses[mask].mean() for mask in (crash, ~crash) if bool(mask.any())]
+    return torch.stack(parts).mean()
+
+
 def encoder_loss(
     model: SemanticEncoder, batch: dict[str, Tensor], generator: torch.Generator | None = None
 ) -> tuple[Tensor, dict[str, float]]:
@@ -76,6 +86,9 @@ def encoder_loss(
       stage 1 only: stage 2's replay holds no simulator geometry), any variant adds
       β_g ``geometry_term`` (``geometry_targets``). Not in the paper: an auxiliary target that
       makes each code carry the obstacle geometry of its columns.
+    - with ``event_weight`` β_e > 0 and a batch that holds ``collision_slots`` (stage 1 only),
+      any variant adds β_e ``event_term``: the tokens predict a crash within
+      ``event_horizon_slots`` slots (``SemanticEncoder.event_logit``). Not in the paper.
 
     The TD target z_{t+1} is the quantised next frame, the codebook vectors the server would
     receive. commit covers the frames encoded (t, and t+1 for the TD variants). Batch keys:
@@ -109,6 +122,11 @@ def encoder_loss(
         geometry_loss = geometry_term(model.geometry(z_t), target)
         loss = loss + p.geometry_weight * geometry_loss
         metrics["encoder/geometry"] = geometry_loss.item()
+    if p.event_weight > 0 and "collision_slots" in batch:
+        crash = batch["collision_slots"] <= p.event_horizon_slots
+        event_loss = event_term(model.event_logit(z_t), crash)
+        loss = loss + p.event_weight * event_loss
+        metrics["encoder/event"] = event_loss.item()
     metrics["encoder/loss"] = loss.item()
     return loss, metrics
 

@@ -76,8 +76,18 @@ class EncoderParams:
     # training (docs/tokens.md, "Geometry-supervised tokens").
     geometry_weight: float = 0.0
     geometry_scale_m: tuple[float, float] = (90.0, 40.0)
+    # β_e, weight of the event term (``losses.event_term``; 0 = the paper's L_enc): a head on
+    # the tokens predicts whether the episode crashes within ``event_horizon_slots``, with a
+    # class-balanced BCE. Stage 1 only, like the value head (docs/tokens.md, "The event term").
+    event_weight: float = 0.0
+    event_horizon_slots: int = 4
     # β_χ, weight of the value term (Ω_χ(z_t) − G_t)² in L_enc; the paper requires (0, 1).
     value_weight: float = 0.5
+    # γ_χ, the discount of the stage-1 value target G_t (None: the task's γ, the paper's choice).
+    # Under stage 1's random exploration a γ = 0.99 return is mostly the future policy's noise,
+    # which no frame can predict; a shorter horizon leaves the part a frame does tell: the
+    # obstacles ahead (docs/tokens.md, "A shorter value horizon").
+    value_gamma: float | None = None
     # β, weight of the VQ commitment term ‖z_e − sg(e)‖² (VQ-VAE default 0.25).
     commitment_weight: float = 0.25
     # λ, decay of the EMA codebook statistics per update (VQ-VAE-2 default 0.99).
@@ -167,6 +177,10 @@ def validate(p: EncoderParams) -> None:
             "encoder.context_rows/context_cols must be in [0, grid_rows/grid_cols)",
         ),
         (0 < p.value_weight < 1, "encoder.value_weight (beta_chi) must be in (0, 1)"),
+        (p.value_gamma is None or 0 < p.value_gamma <= 1,
+         "encoder.value_gamma must be null (the task's gamma) or in (0, 1]"),
+        (p.event_weight >= 0, "encoder.event_weight must be >= 0"),
+        (p.event_horizon_slots >= 1, "encoder.event_horizon_slots must be >= 1"),
         (p.geometry_weight >= 0, "encoder.geometry_weight must be >= 0"),
         (
             len(p.geometry_scale_m) == 2 and all(v > 0 for v in p.geometry_scale_m),

@@ -36,8 +36,9 @@ def transition_rows(data: dict[str, np.ndarray]) -> np.ndarray:
 def make_batch(data: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, torch.Tensor]:
     """The ``encoder_loss`` batch for transition rows t (o_{t+1} looked up via next_index)."""
     nxt = data["next_index"][rows]
-    geometry = {"geometry": torch.from_numpy(data["geometry"][rows])} if "geometry" in data else {}
-    return geometry | {
+    optional = {k: torch.from_numpy(data[k][rows]) for k in ("geometry", "collision_slots")
+                if k in data}
+    return optional | {
         "image": torch.from_numpy(data["image"][rows]),
         "proprio": torch.from_numpy(data["proprio"][rows].astype(np.float32)),
         "action": torch.from_numpy(data["action"][rows].astype(np.float32)),
