@@ -131,6 +131,9 @@ def test_score_selectors_take_the_highest_scores():
     assert set(np.flatnonzero(mask)) == {27, 28, 29, 30, 31}
     with pytest.raises(ValueError, match="saliency"):
         Selector("saliency_topk").select(np.full(N, 8), 40, None)
+    event = Selector("event_topk")
+    assert event.needs == "event"
+    assert set(np.flatnonzero(event.select(np.full(N, 8), 24, None, scores=-scores))) == {0, 1, 2}
 
 
 def test_all_ignores_the_budget_and_says_so():

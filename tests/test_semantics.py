@@ -536,6 +536,7 @@ def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
 
 def test_the_event_term_learns_crashes_ahead_and_leaves_the_default_key_alone():
     from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.methods.bc import token_scores
     from wmcdt_cli.pretrain import encoder_identity
     from wmcdt_cli.semantics.data import collect_exploration_data
     from wmcdt_cli.semantics.losses import encoder_loss, event_term
@@ -563,6 +564,14 @@ def test_the_event_term_learns_crashes_ahead_and_leaves_the_default_key_alone():
         _, replayed = encoder_loss(model, {k: v for k, v in batch.items()
                                            if k != "collision_slots"})
     assert "encoder/event" not in replayed  # stage 2's replay holds no labels
+    with torch.no_grad():  # the frame's logit is the soft maximum of the tokens' own scores
+        z_q = model(batch["image"], batch["proprio"]).z_q
+        per_token = model.event_scores(z_q)
+        torch.testing.assert_close(model.event_logit(z_q),
+                                   torch.logsumexp(per_token, -1) - np.log(32))
+    codes, scores = token_scores(model, batch["image"], batch["proprio"], "event", 1.0)
+    torch.testing.assert_close(torch.from_numpy(scores), model.event_scores(
+        model.codebook[torch.from_numpy(codes)]).detach())
     with pytest.raises(ValueError, match="event_weight"):
         SemanticEncoder(EncoderParams()).event_logit(torch.zeros(1, 32, 64))
 

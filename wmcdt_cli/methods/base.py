@@ -36,6 +36,18 @@ def token_grid(encoder: dict) -> tuple[int, int]:
     return int(encoder.get("grid_rows", 4)), int(encoder.get("grid_cols", 8))
 
 
+def context_selector(context: MethodContext):
+    """The run's ``Selector`` on its encoder's token grid; refuses a selector that ranks by a
+    head this encoder does not train (``event_topk`` without ``encoder.event_weight``)."""
+    from ..selection import selector_from_dict
+
+    selector = selector_from_dict(context.selector, token_grid(context.encoder))
+    if selector.needs == "event" and not float(context.encoder.get("event_weight", 0.0)) > 0:
+        raise ValueError(f"selector={selector.kind} ranks by the stage-1 event head; give "
+                         "encoder.event_weight > 0 (e.g. 10) or another selector")
+    return selector
+
+
 @dataclass(frozen=True)
 class Packet:
     """One slot's semantic packet: the 0/1 ``mask`` of token positions sent, the 8-bit

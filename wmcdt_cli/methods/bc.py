@@ -32,7 +32,7 @@ from ..artifacts import artifact_dir, artifact_lock, write_identity
 from ..channel import make_channel
 from ..loop import send_packet
 from ..progress import CountingEnv, counting_updates, work_bar
-from ..selection import packet_bits, selector_from_dict
+from ..selection import packet_bits
 from ..semantics import (
     SemanticEncoder,
     append_header,
@@ -44,7 +44,7 @@ from ..semantics import (
     saliency,
 )
 from ..world import UAVWorldEnv
-from .base import MethodContext, Packet, fixed_token_lengths, token_grid
+from .base import MethodContext, Packet, context_selector, fixed_token_lengths
 from .oracle import OracleAgent, ReplanningOracle
 
 
@@ -133,7 +133,7 @@ class BcAgent:
         self.params = BcParams(**{k: tuple(v) if isinstance(v, list) else v
                                   for k, v in params.items()})
         self.world, self.context = world, context
-        self.selector = selector_from_dict(context.selector, token_grid(context.encoder))
+        self.selector = context_selector(context)
         self.selector_name = self.selector.kind
         if self.selector.learned:
             raise ValueError(f"selector {self.selector.kind} is a learned gate; use it with "
@@ -213,12 +213,14 @@ def server_view(encoder: SemanticEncoder, codes, received, header, arrived, with
 
 def token_scores(encoder: SemanticEncoder, image, proprio, needs: str | None,
                  temperature: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """Codes (B, N) and, if a selector needs them, saliency or confidence scores (B, N)."""
+    """Codes (B, N) and, if a selector needs them, saliency, confidence or event scores (B, N)."""
     with torch.no_grad():
         z_e = encoder.encode(image, proprio)
         codes = nearest_codes(z_e, encoder.codebook)
         if needs == "confidence":
             return codes.numpy(), confidence(z_e, encoder.codebook, temperature).numpy()
+        if needs == "event":  # at z_q = e_{k_n}, as saliency
+            return codes.numpy(), encoder.event_scores(encoder.codebook[codes]).numpy()
     if needs == "saliency":  # at z_q = e_{k_n}, the tokens the server would get
         return codes.numpy(), saliency(encoder, encoder.codebook[codes]).detach().numpy()
     return codes.numpy(), None

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from ..control import dinkelbach_price
-from ..selection import packet_bits, sample_selection, selector_from_dict
+from ..selection import packet_bits, sample_selection
 from ..semantics import (
     SemanticEncoder,
     append_header,
@@ -21,7 +21,7 @@ from ..semantics import (
     header_features,
     header_params,
 )
-from .base import MethodContext, Packet, fixed_token_lengths, token_grid
+from .base import MethodContext, Packet, context_selector, fixed_token_lengths
 
 CHECKPOINT, WEIGHTS = "checkpoint.pt", "model.pt"
 
@@ -113,7 +113,7 @@ class LearnedTokenAgent:
                              "budget)")
         self.params = params_from_dict(self.params_type, self.name, params)
         self.world, self.context = world, context
-        self.selector = selector_from_dict(context.selector, token_grid(context.encoder))
+        self.selector = context_selector(context)
         self.selector_name = self.selector.kind
         self._check_selector()
         self.fixed = fixed_token_lengths(context, self.selector)

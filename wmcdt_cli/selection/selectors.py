@@ -28,9 +28,10 @@ def _centre_out(rows: int, cols: int) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class Selector:
-    """``kind``: random | fixed_topk | saliency_topk | confidence_topk | all, or a learned
-    kind: civ | no_civ | myopic_voi | no_per_bit | no_reverse_pruning (WM-CDT) or policy (the
-    baselines' policy-gradient gate).
+    """``kind``: random | fixed_topk | saliency_topk | confidence_topk | event_topk | all, or a
+    learned kind: civ | no_civ | myopic_voi | no_per_bit | no_reverse_pruning (WM-CDT) or
+    policy (the baselines' policy-gradient gate). ``event_topk`` ranks by the stage-1 event head's
+    per-token crash evidence (an encoder with ``encoder.event_weight`` > 0).
 
     ``positions`` (fixed_topk): token positions in priority order; empty = centre-out order of
     the encoder's token grid (4 × 8 by default). ``needs``: the score this selector ranks by,
@@ -42,7 +43,8 @@ class Selector:
     grid_rows: int = 4
     grid_cols: int = 8
 
-    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "all", *LEARNED,
+    KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "event_topk", "all",
+             *LEARNED,
              policy_gate.KIND)
 
     def __post_init__(self):
@@ -57,7 +59,8 @@ class Selector:
     def needs(self) -> str | None:
         if self.learned:
             return "gate"
-        return {"saliency_topk": "saliency", "confidence_topk": "confidence"}.get(self.kind)
+        return {"saliency_topk": "saliency", "confidence_topk": "confidence",
+                "event_topk": "event"}.get(self.kind)
 
     @property
     def learned(self) -> bool:

@@ -195,15 +195,22 @@ class SemanticEncoder(nn.Module):
             raise ValueError("geometry() needs EncoderParams.geometry_weight > 0")
         return self.geometry_head(self.tokens(z_q))
 
+    def event_scores(self, z_q: Tensor) -> Tensor:
+        """Each token's own crash evidence, the event head on z_n + p_n: (B, N, D) → (B, N).
+
+        What ``selector=event_topk`` ranks by: the patches that say a crash is coming."""
+        if self.event_head is None:
+            raise ValueError("the event head needs an encoder trained with "
+                             "encoder.event_weight > 0")
+        return self.event_head(self.tokens(z_q)).squeeze(-1)
+
     def event_logit(self, z_q: Tensor) -> Tensor:
         """Logit that a crash follows within ``event_horizon_slots``: (B, N, D) → (B,).
 
-        Each token scores its own patch and the frame's logit is their log-mean-exp, a soft
-        maximum: one patch with an obstacle ahead is enough, and the head cannot hide the
-        evidence in a pooled average of 32 mostly empty patches."""
-        if self.event_head is None:
-            raise ValueError("event_logit() needs EncoderParams.event_weight > 0")
-        scores = self.event_head(self.tokens(z_q)).squeeze(-1)  # (B, N)
+        The frame's logit is the log-mean-exp of ``event_scores``, a soft maximum: one patch
+        with an obstacle ahead is enough, and the head cannot hide the evidence in a pooled
+        average of 32 mostly empty patches."""
+        scores = self.event_scores(z_q)
         return torch.logsumexp(scores, dim=-1) - math.log(scores.shape[-1])
 
     @torch.no_grad()
