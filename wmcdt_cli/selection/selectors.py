@@ -44,8 +44,7 @@ class Selector:
     grid_cols: int = 8
 
     KINDS = ("random", "fixed_topk", "saliency_topk", "confidence_topk", "event_topk", "all",
-             *LEARNED,
-             policy_gate.KIND)
+             *LEARNED, policy_gate.KIND)
 
     def __post_init__(self):
         if self.kind not in self.KINDS:

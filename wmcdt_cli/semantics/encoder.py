@@ -66,7 +66,8 @@ class SemanticEncoder(nn.Module):
     flattened quantised tokens (and the action, unless ``no_action_cond``); ``value`` = Ω_χ(z_t),
     a per-token MLP over z_n + p_n, mean-pooled, then an MLP to a scalar (permutation-invariant
     like the server's set encoder, and it is what trains the position embedding); ``reconstruct``
-    (``reconstruction`` variant only) decodes each token back to its own image patch.
+    (``reconstruction`` variant only) decodes each token back to its own image patch;
+    ``geometry`` and ``event_scores``/``event_logit`` exist only with their stage-1 weights > 0.
     """
 
     def __init__(self, params: EncoderParams | None = None):
