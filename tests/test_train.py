@@ -233,8 +233,9 @@ def test_a_run_stored_before_a_key_was_added_matches_only_the_value_of_the_older
         check_run_dir(tmp_path, OmegaConf.create(
             {**old, "method": {**old["method"], "replay_value_weight": 0.3}}), force=False)
     cfg = compose_checked("eval", ["method=wmcdt"])[0]
-    for key in ADDED_KEYS:  # each names a key the configuration has
-        assert OmegaConf.select(cfg, key) is not None, key
+    for key, before in ADDED_KEYS.items():  # each names a key the configuration has
+        assert OmegaConf.select(cfg, key, default="<absent>") != "<absent>", key
+        assert OmegaConf.select(cfg, key) == before, key  # whose default is the older code
 
 
 def test_a_run_of_the_film_interface_is_not_reused_by_the_honest_one(runner, runs_root):
