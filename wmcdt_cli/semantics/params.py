@@ -78,15 +78,17 @@ class EncoderParams:
     geometry_scale_m: tuple[float, float] = (90.0, 40.0)
     # β_e, weight of the event term (``losses.event_term``; 0 = the paper's L_enc): a head on
     # the tokens predicts whether the episode crashes within ``event_horizon_slots``, with a
-    # class-balanced BCE. Stage 1 only, like the value head (docs/tokens.md, "The event term").
+    # class-balanced BCE. Stage 1 only, like the value head (docs/tokens.md, "Reconstruction
+    # codes and the event head").
     event_weight: float = 0.0
     event_horizon_slots: int = 4
     # β_χ, weight of the value term (Ω_χ(z_t) − G_t)² in L_enc; the paper requires (0, 1).
     value_weight: float = 0.5
     # γ_χ, the discount of the stage-1 value target G_t (None: the task's γ, the paper's choice).
     # Under stage 1's random exploration a γ = 0.99 return is mostly the future policy's noise,
-    # which no frame can predict; a shorter horizon leaves the part a frame does tell: the
-    # obstacles ahead (docs/tokens.md, "A shorter value horizon").
+    # which no frame can predict; a shorter horizon was meant to leave the part a frame does
+    # tell, the obstacles ahead. Measured: it does not (docs/tokens.md, "Reconstruction codes
+    # and the event head").
     value_gamma: float | None = None
     # β, weight of the VQ commitment term ‖z_e − sg(e)‖² (VQ-VAE default 0.25).
     commitment_weight: float = 0.25
