@@ -413,16 +413,11 @@ def test_context_must_fit_the_grid():
 
 
 def test_a_context_free_encoder_keeps_the_artifact_key_of_older_configs():
-    from wmcdt_cli.artifacts import artifact_key
-    from wmcdt_cli.pretrain import encoder_identity
 
     old = {"proprio_film": False, "grid_rows": 4}
 
-    def key(encoder):
-        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
-
-    assert key({**old, "context_rows": 0, "context_cols": 0}) == key(old)
-    assert key({**old, "context_rows": 3, "context_cols": 0}) != key(old)
+    assert encoder_key({**old, "context_rows": 0, "context_cols": 0}) == encoder_key(old)
+    assert encoder_key({**old, "context_rows": 3, "context_cols": 0}) != encoder_key(old)
 
 
 # ---- column strips: non-square patches --------------------------------------------------------
@@ -498,8 +493,6 @@ def test_geometry_targets_take_each_grid_columns_nearest_block():
 
 
 def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
-    from wmcdt_cli.artifacts import artifact_key
-    from wmcdt_cli.pretrain import encoder_identity
     from wmcdt_cli.semantics.data import collect_exploration_data
     from wmcdt_cli.semantics.losses import encoder_loss, geometry_targets
 
@@ -526,18 +519,14 @@ def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
     with pytest.raises(ValueError, match="geometry_weight"):
         SemanticEncoder(EncoderParams()).geometry(torch.zeros(1, 32, 64))
 
-    def key(encoder):
-        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
-
     old = {"proprio_film": False, "grid_rows": 4}
-    assert key({**old, "geometry_weight": 0.0, "geometry_scale_m": (90.0, 40.0)}) == key(old)
-    assert key({**old, "geometry_weight": 10.0}) != key(old)
+    neutral = {**old, "geometry_weight": 0.0, "geometry_scale_m": (90.0, 40.0)}
+    assert encoder_key(neutral) == encoder_key(old)
+    assert encoder_key({**old, "geometry_weight": 10.0}) != encoder_key(old)
 
 
 def test_the_event_term_learns_crashes_ahead_and_leaves_the_default_key_alone():
-    from wmcdt_cli.artifacts import artifact_key
     from wmcdt_cli.methods.bc import token_scores
-    from wmcdt_cli.pretrain import encoder_identity
     from wmcdt_cli.semantics.data import collect_exploration_data
     from wmcdt_cli.semantics.losses import encoder_loss, event_term
 
@@ -575,9 +564,14 @@ def test_the_event_term_learns_crashes_ahead_and_leaves_the_default_key_alone():
     with pytest.raises(ValueError, match="event_weight"):
         SemanticEncoder(EncoderParams()).event_logit(torch.zeros(1, 32, 64))
 
-    def key(encoder):
-        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
+    neutral = {"grid_rows": 4, "event_weight": 0.0, "event_horizon_slots": 4}
+    assert encoder_key(neutral) == encoder_key({"grid_rows": 4})
+    assert encoder_key({"grid_rows": 4, "event_weight": 1.0}) != encoder_key({"grid_rows": 4})
 
-    assert key({"grid_rows": 4, "event_weight": 0.0, "event_horizon_slots": 4}) == key(
-        {"grid_rows": 4})
-    assert key({"grid_rows": 4, "event_weight": 1.0}) != key({"grid_rows": 4})
+
+def encoder_key(encoder: dict) -> str:
+    """The stage-1 artifact key of an encoder config slice, every other input held fixed."""
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+
+    return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
