@@ -1,4 +1,5 @@
-"""Shared fixtures: a CliRunner with a wide terminal, and an isolated runs root."""
+"""Shared fixtures: a CliRunner with a wide terminal, an isolated runs root, and the stage-1
+artifact key of an encoder config slice."""
 
 from __future__ import annotations
 
@@ -16,6 +17,15 @@ def runs_root(tmp_path, monkeypatch):
     root = tmp_path / "runs"
     monkeypatch.setenv("WMCDT_RUNS_ROOT", str(root))
     return root
+
+
+@pytest.fixture
+def encoder_key():
+    """The stage-1 artifact key of an encoder config slice, every other input held fixed."""
+    from wmcdt_cli.artifacts import artifact_key
+    from wmcdt_cli.pretrain import encoder_identity
+
+    return lambda encoder: artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
 
 
 def pytest_configure(config):

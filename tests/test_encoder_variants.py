@@ -45,8 +45,7 @@ def test_context_must_fit_the_grid():
         EncoderParams(context_rows=4)
 
 
-def test_a_context_free_encoder_keeps_the_artifact_key_of_older_configs():
-
+def test_a_context_free_encoder_keeps_the_artifact_key_of_older_configs(encoder_key):
     old = {"proprio_film": False, "grid_rows": 4}
 
     assert encoder_key({**old, "context_rows": 0, "context_cols": 0}) == encoder_key(old)
@@ -92,24 +91,19 @@ def test_patch_shapes_must_tile_the_image_and_be_pairs():
     assert EncoderParams(**{**STRIPS, "variant": "reconstruction"}).token_patch_px == (32, 2)
 
 
-def test_the_strips_preset_composes_to_a_valid_encoder_with_its_own_artifact_key():
+def test_the_strips_preset_composes_to_a_valid_encoder_with_its_own_artifact_key(encoder_key):
     from hydra import compose
     from omegaconf import OmegaConf
 
-    from wmcdt_cli.artifacts import artifact_key
     from wmcdt_cli.launch import config_context
-    from wmcdt_cli.pretrain import encoder_identity
 
     with config_context():
         strips = compose("eval", overrides=["encoder=strips"])
         default = compose("eval")
     params = encoder_params_from_dict(strips.encoder)
     assert (params.grid_rows, params.grid_cols, params.token_patch_px) == (1, 32, (32, 2))
-
-    def key(cfg):
-        return artifact_key(encoder_identity({}, OmegaConf.to_container(cfg.encoder), {}, 0, 0.99))
-
-    assert key(strips) != key(default)
+    assert encoder_key(OmegaConf.to_container(strips.encoder)) != \
+        encoder_key(OmegaConf.to_container(default.encoder))
 
 
 # ---- geometry-supervised tokens ---------------------------------------------------------------
@@ -125,7 +119,7 @@ def test_geometry_targets_take_each_grid_columns_nearest_block():
     torch.testing.assert_close(target[0], expected)
 
 
-def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone():
+def test_the_geometry_term_trains_the_tokens_and_leaves_the_default_key_alone(encoder_key):
     from wmcdt_cli.semantics.data import collect_exploration_data
     from wmcdt_cli.semantics.losses import encoder_loss, geometry_targets
 
@@ -184,7 +178,7 @@ def test_event_labels_count_down_to_the_crash_and_the_loss_is_balanced(crash_dat
     assert float(event_term(torch.tensor([5.0, -5, -5, -5]), crash)) < 0.01
 
 
-def test_the_event_head_learns_and_scores_tokens_by_its_soft_maximum(crash_data):
+def test_the_event_head_learns_and_scores_tokens_by_its_soft_maximum(crash_data, encoder_key):
     from wmcdt_cli.methods.bc import token_scores
     from wmcdt_cli.semantics.losses import encoder_loss
 
@@ -215,10 +209,3 @@ def test_the_event_head_learns_and_scores_tokens_by_its_soft_maximum(crash_data)
     assert encoder_key(neutral) == encoder_key({"grid_rows": 4})
     assert encoder_key({"grid_rows": 4, "event_weight": 1.0}) != encoder_key({"grid_rows": 4})
 
-
-def encoder_key(encoder: dict) -> str:
-    """The stage-1 artifact key of an encoder config slice, every other input held fixed."""
-    from wmcdt_cli.artifacts import artifact_key
-    from wmcdt_cli.pretrain import encoder_identity
-
-    return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))

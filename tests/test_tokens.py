@@ -205,11 +205,10 @@ def test_the_server_view_has_a_header_position_only_when_packets_carry_one():
     assert tokens.shape[:2] == (2, 33) and mask[:, 32].tolist() == [1.0, 0.0]
 
 
-def test_stage1_value_gamma_sets_the_value_target_discount_and_keeps_the_default_key(tmp_path):
+def test_stage1_value_gamma_sets_the_value_target_discount_and_keeps_the_default_key(
+        tmp_path, encoder_key):
     """``encoder.value_gamma`` discounts stage 1's value target G_t (the value head's output
     affine is fitted to those returns); null is the task's γ and the artifact key of before."""
-    from wmcdt_cli.artifacts import artifact_key
-    from wmcdt_cli.pretrain import encoder_identity
     from wmcdt_cli.semantics import EncoderParams
     from wmcdt_cli.semantics.data import collect_exploration_data, split_by_episode
     from wmcdt_cli.world import UAVWorldEnv, world_params_from_dict
@@ -228,11 +227,8 @@ def test_stage1_value_gamma_sets_the_value_target_discount_and_keeps_the_default
     result = runner.invoke(app, ["eval", "encoder.value_gamma=1.5", "method=goal_seeker"])
     assert result.exit_code == 2 and "encoder.value_gamma=1.5 is out of range" in result.stderr
 
-    def key(encoder):
-        return artifact_key(encoder_identity({}, encoder, {}, 0, 0.99))
-
-    assert key({"grid_rows": 4, "value_gamma": None}) == key({"grid_rows": 4})
-    assert key({"grid_rows": 4, "value_gamma": 0.9}) != key({"grid_rows": 4})
+    assert encoder_key({"grid_rows": 4, "value_gamma": None}) == encoder_key({"grid_rows": 4})
+    assert encoder_key({"grid_rows": 4, "value_gamma": 0.9}) != encoder_key({"grid_rows": 4})
 
 
 def test_event_topk_without_an_event_head_is_refused_before_anything_is_built(tmp_path):
