@@ -9,6 +9,7 @@ import numpy as np
 import polars as pl
 import pytest
 import torch
+import yaml
 from test_cli import assert_one_line_error
 from test_train import RUN, TINY, invoke, trained  # noqa: F401  (the module fixture)
 
@@ -177,6 +178,13 @@ def test_civ_corr_command_writes_pairs_table_and_figure(trained):  # noqa: F811
     assert forced.exit_code == 0, forced.output
     assert (run / "civ-corr.mcap.tmp.stale-1").read_bytes() == b"partial"
     assert read_topics(run / "civ-corr.mcap", ["/civ"]).complete
+    # --run DIR measures the run under its own settings (config.yaml), without TINY repeated
+    adopted = invoke(runner, "civ-corr", "--run", str(run), *args[1:5], *args[-3:], "--force")
+    assert adopted.exit_code == 0, adopted.output
+    played = read_topics(run / "civ-corr.mcap", ["/civ"]).metadata["config"]["yaml"]
+    stored = yaml.safe_load((run / "config.yaml").read_text())
+    assert {k: yaml.safe_load(played)[k] for k in ("world", "method", "twin")} == \
+        {k: stored[k] for k in ("world", "method", "twin")}
 
 
 def test_civ_corr_refuses_other_methods_and_untrained_runs(runner, runs_root):

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from test_cli import assert_one_line_error
 
 from wmcdt_cli.cli import app
@@ -306,3 +307,20 @@ def test_sigterm_finishes_the_episode_checkpoints_and_the_run_resumes(runner, ru
     resumed = invoke(runner, "train", *TINY, f"train.env_steps={steps + 50}")
     assert resumed.exit_code == 0, resumed.output
     assert torch.load(runs_root / RUN / "checkpoint.pt", weights_only=False)["env_steps"] > steps
+
+
+def test_eval_run_plays_a_trained_run_without_its_overrides(trained, tmp_path):
+    """`wmcdt eval --run DIR` on a copy of the tiny run: its config.yaml gives the world, the
+    twin and the method's sizes, so none of TINY is repeated."""
+    runner, root, _ = trained
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in ("config.yaml", "model.pt"):
+        (copy / name).write_bytes((root / RUN / name).read_bytes())
+    result = invoke(runner, "eval", "--run", str(copy), "--episodes", "2", "progress=false")
+    assert result.exit_code == 0, result.output
+    played = read_topics(copy / "eval-budget=96.mcap", ["/episode"])
+    cfg = yaml.safe_load(played.metadata["config"]["yaml"])
+    stored = yaml.safe_load((copy / "config.yaml").read_text())
+    assert cfg["world"] == stored["world"] and cfg["method"] == stored["method"]
+    assert len(played.records["/episode"]) == 2

@@ -103,13 +103,15 @@ def eval_command(
         int | None, typer.Option(help="Evaluation episodes (fixed env seeds).")
     ] = None,
     run: Annotated[
-        Path | None, typer.Option(help="Existing run directory to evaluate into.")
+        Path | None, typer.Option(help="Existing run directory to evaluate into, as it was "
+                                  "trained: its config.yaml gives every setting not overridden.")
     ] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing eval log.")] = False,
 ) -> None:
     """Play evaluation episodes and write [bold]eval-budget=<U>.mcap[/] in the run directory."""
-    from .launch import compose_checked, run_hydra, split_args
+    from .launch import adopt_run_config, compose_checked, run_hydra, split_args
 
+    adopted = None
     try:
         flags, overrides = split_args(list(ctx.args))
         if budget is not None:
@@ -126,14 +128,26 @@ def eval_command(
             overrides.append(_run_option(run, "an existing run directory"))
         if force:
             overrides.append("force=true")
-        for cfg in compose_checked("eval", overrides, sweep=_multirun(flags)):
+        cfgs = compose_checked("eval", overrides, sweep=_multirun(flags))
+        if run is not None:
+            cfgs = [adopted := adopt_run_config(cfgs[0], run.resolve(), overrides)]
+        for cfg in cfgs:
             if not _runs_nothing(flags):
                 from .evaluate import preflight
 
                 preflight(cfg, Path(cfg.run_dir))
     except UserError as exc:
         fail(str(exc))
-    run_hydra("eval", _eval_task, [*flags, *overrides], prog="wmcdt eval")
+    run_hydra("eval", _with_config(_eval_task, adopted), [*flags, *overrides], prog="wmcdt eval")
+
+
+def _with_config(task, adopted: DictConfig | None):
+    """``task`` playing ``adopted`` (the configuration of ``--run DIR``, from its config.yaml:
+    launch.adopt_run_config) in place of Hydra's composition of the command line."""
+    def run(cfg: DictConfig) -> None:  # a plain function: Hydra inspects its module
+        task(cfg if adopted is None else adopted)
+
+    return run
 
 
 def _train_task(cfg: DictConfig) -> None:
@@ -274,12 +288,13 @@ def civ_corr_command(
     """CIV̂, myopic VoI, saliency and confidence of sent tokens against their true
     counterfactual gain under both protocols, with reliabilities and a placebo:
     [bold]civ-corr.mcap[/], the correlation and reliability tables and a scatter."""
-    from .launch import compose_checked, override_key, run_hydra, split_args
+    from .launch import adopt_run_config, compose_checked, override_key, run_hydra, split_args
 
+    adopted = None
     try:
         flags, overrides = split_args(list(ctx.args))
-        if not any(override_key(o) == "method" for o in overrides):
-            overrides.insert(0, "method=wmcdt")
+        if run is None and not any(override_key(o) == "method" for o in overrides):
+            overrides.insert(0, "method=wmcdt")  # with --run, the run's own method
         for name, value in (("states", states), ("replicates", replicates), ("draws", draws)):
             if value is not None:
                 if value < 1:
@@ -289,14 +304,18 @@ def civ_corr_command(
             overrides.append(_run_option(run, "a trained run directory"))
         if force:
             overrides.append("force=true")
-        for cfg in compose_checked("eval", overrides):
+        cfgs = compose_checked("eval", overrides)
+        if run is not None:
+            cfgs = [adopted := adopt_run_config(cfgs[0], run.resolve(), overrides)]
+        for cfg in cfgs:
             if not _runs_nothing(flags):
                 from .civ_corr import civ_preflight
 
                 civ_preflight(cfg, Path(cfg.run_dir))
     except UserError as exc:
         fail(str(exc))
-    run_hydra("eval", _civ_task, [*flags, *overrides], prog="wmcdt civ-corr")
+    run_hydra("eval", _with_config(_civ_task, adopted), [*flags, *overrides],
+              prog="wmcdt civ-corr")
 
 
 def _pretrain_task(cfg: DictConfig) -> None:

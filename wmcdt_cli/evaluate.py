@@ -41,6 +41,12 @@ VERSIONED = (
     "numba",
 )
 
+# How to mend a run directory trained under other settings: `--run DIR` reads them from it
+# (launch.adopt_run_config), so only an override the user typed can still disagree.
+EVAL_FIX = ("use another experiment_name=..., or --run DIR to evaluate the run with the "
+            "settings in its config.yaml and leave that override out, or pass --force to play "
+            "it under yours")
+
 
 @dataclass(frozen=True)
 class EvalResult:
@@ -142,7 +148,7 @@ def preflight(cfg: DictConfig, run_dir: Path):
         except ValueError as exc:
             raise UserError(str(exc)) from exc
     check_writable(run_dir)
-    check_run_dir(run_dir, cfg, force=bool(cfg.force))
+    check_run_dir(run_dir, cfg, force=bool(cfg.force), fix=EVAL_FIX)
     finished_result(cfg, run_dir)
     return components
 
@@ -199,7 +205,7 @@ def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalRe
 
     with disk_full_is_user_error(needed, "run the same command again with --force (it "
                                  "replaces the partial log)"):
-        claim_run_dir(run_dir, cfg, force=bool(cfg.force), keep_config=True)
+        claim_run_dir(run_dir, cfg, force=bool(cfg.force), keep_config=True, fix=EVAL_FIX)
         path.unlink(missing_ok=True)
         _play(cfg, world, agent, channel, path, progress, episodes)
     if path != final:

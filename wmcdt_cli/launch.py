@@ -13,8 +13,10 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import hydra
+import yaml
 from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -24,6 +26,7 @@ from omegaconf.errors import OmegaConfBaseException, ValidationError
 
 from .errors import UserError
 from .ranges import check_ranges
+from .runs import adopt_stored
 from .schema import register as _register_schemas
 
 _register_schemas()
@@ -112,6 +115,28 @@ def config_context() -> Iterator[None]:
 def override_key(override: str) -> str:
     """The key an override sets: ``+a.b=1``, ``~a.b`` and ``a.b=1`` all set ``a.b``."""
     return override.split("=", 1)[0].lstrip("+~")
+
+
+def adopt_run_config(cfg: DictConfig, run_dir: Path, overrides: list[str]) -> DictConfig:
+    """``wmcdt eval --run DIR``: ``cfg`` with the run's own settings from DIR/config.yaml
+    wherever the command line left them at their defaults (``runs.adopt_stored``), so that a
+    run trained with overrides is evaluated as it was trained without repeating them."""
+    path = run_dir / "config.yaml"
+    if not path.is_file():
+        return cfg
+    try:
+        stored = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise UserError(f"cannot read {path} ({_first_line(exc)}); restore it, or evaluate "
+                        "without --run by passing the run's overrides") from exc
+    if not isinstance(stored, dict):
+        raise UserError(f"{path} holds no configuration; restore it, or evaluate without --run "
+                        "by passing the run's overrides")
+    defaults = compose_checked("eval", [])[0]
+    chosen = [override_key(o).split("@", 1)[0] for o in overrides]
+    adopted = adopt_stored(stored, OmegaConf.to_container(cfg, resolve=True),
+                           OmegaConf.to_container(defaults, resolve=True), chosen)
+    return OmegaConf.create(adopted)
 
 
 def preset_sweeps(config_name: str, overrides: list[str]) -> list[str]:

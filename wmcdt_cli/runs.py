@@ -32,6 +32,49 @@ def stored_identity(cfg: dict) -> dict:
     return {k: v for k, v in cfg.items() if k not in VOLATILE_KEYS}
 
 
+def adopt_stored(stored: dict, composed: dict, defaults: dict, chosen: list[str]) -> dict:
+    """The configuration that ``wmcdt eval --run DIR`` plays: the run as it was trained.
+
+    Every identity key (not ``VOLATILE_KEYS``) takes its value from DIR's config.yaml
+    ``stored``, except where the command line chose it: a key an override names (``chosen``:
+    ``channel``, ``world.n_obstacles``, ``budget``) or a value the command line's choices changed
+    from ``defaults`` (the selector a ``method=`` preset sets). Volatile keys (``eval``,
+    ``civ``, paths and flags) come from ``composed``, the command line's configuration. A chosen
+    value that is not the stored one is then refused by ``check_run_dir``, as before.
+    """
+    out = dict(composed)
+    for key, value in stored_identity(stored).items():
+        merged = _overlay(value, composed.get(key, _ABSENT), defaults.get(key, _ABSENT), key,
+                          tuple(chosen))
+        if merged is not _ABSENT:
+            out[key] = merged
+    return out
+
+
+_ABSENT = object()
+
+
+def _overlay(old, new, default, path: str, chosen: tuple[str, ...]):
+    if any(path == c or path.startswith(f"{c}.") for c in chosen):
+        return old if new is _ABSENT else new
+    if isinstance(old, dict) and isinstance(new, dict):
+        default = default if isinstance(default, dict) else {}
+        if "name" in old and old["name"] != new.get("name") == default.get("name"):
+            return old  # another component than the default's: none of its keys carry over
+        out = {}
+        for key in [*old, *(k for k in new if k not in old)]:
+            # a key the stored run lacks holds, if listed, the value that reproduces it
+            before = old.get(key, ADDED_KEYS.get(f"{path}.{key}", _ABSENT))
+            merged = _overlay(before, new.get(key, _ABSENT), default.get(key, _ABSENT),
+                              f"{path}.{key}", chosen)
+            if merged is not _ABSENT:
+                out[key] = merged
+        return out
+    if new is not _ABSENT and (old is _ABSENT or new != default):
+        return new
+    return old
+
+
 def same_evaluation(old: dict, new: dict) -> bool:
     """Whether two resolved configs describe the same evaluation (paths, flags and the
     civ-corr settings aside: ``wmcdt eval`` does not read them)."""
@@ -102,8 +145,12 @@ def set_aside_numbered(path: Path, tag: str) -> Path:
     return target
 
 
-def check_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> None:
-    """Refuse a run directory whose config.yaml records a different configuration."""
+TRAIN_FIX = "use another experiment_name=... or --run DIR, or pass --force"
+
+
+def check_run_dir(run_dir: Path, cfg: DictConfig, force: bool, fix: str = TRAIN_FIX) -> None:
+    """Refuse a run directory whose config.yaml records a different configuration; ``fix``
+    ends the message."""
     path = run_dir / "config.yaml"
     if force or not path.exists():
         return
@@ -111,18 +158,18 @@ def check_run_dir(run_dir: Path, cfg: DictConfig, force: bool) -> None:
     new = OmegaConf.to_container(cfg, resolve=True)
     diff = _first_difference(stored_identity(old), stored_identity(new))
     if diff:
-        raise UserError(f"{path} belongs to a different configuration ({diff}); use another "
-                        "experiment_name=... or --run DIR, or pass --force")
+        raise UserError(f"{path} belongs to a different configuration ({diff}); {fix}")
 
 
-def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool, keep_config: bool = False) -> Path:
+def claim_run_dir(run_dir: Path, cfg: DictConfig, force: bool, keep_config: bool = False,
+                  fix: str = TRAIN_FIX) -> Path:
     """Create ``run_dir`` and write its ``config.yaml`` (after ``check_run_dir``).
 
     ``keep_config`` (``wmcdt eval``) leaves an existing config.yaml as it is: it records how
     the run was trained, and an evaluation's own settings live in its log's metadata, so a
     later tool that rebuilds the run from config.yaml gets the trained run, not the settings of
     whichever evaluation came last (a planned one, say)."""
-    check_run_dir(run_dir, cfg, force)
+    check_run_dir(run_dir, cfg, force, fix)
     path = run_dir / "config.yaml"
     if keep_config and path.is_file():
         return path
