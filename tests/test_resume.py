@@ -5,6 +5,7 @@ starts over and keeps the old run aside (slow)."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -168,3 +169,22 @@ def test_parts_set_aside_by_two_resumes_from_one_checkpoint_are_both_kept(tmp_pa
         "train-part=000.mcap", "train-part=001.mcap.stale-1", "train-part=001.mcap.stale-2"]
     assert (tmp_path / "train-part=001.mcap.stale-1").read_text().endswith("first resume")
     assert (tmp_path / "train-part=001.mcap.stale-2").read_text().endswith("second resume")
+
+
+@pytest.mark.slow  # the `straight` fixture trains a run
+def test_a_continued_run_evaluates_its_new_weights_and_keeps_the_old_evaluation(straight,
+                                                                              tmp_path):
+    """`--steps N` on a finished run with `train.final_eval`: the final evaluation of the
+    older weights is kept aside (`.superseded-1`), not refused and not overwritten."""
+    from typer.testing import CliRunner
+
+    root = tmp_path / "runs"
+    shutil.copytree(straight.parents[3], root)
+    run = root / RUN
+    old = (run / "eval-budget=96.mcap").read_bytes()
+    more = CliRunner().invoke(app, ["train", *TINY, *STEPS, "--steps", "300"],
+                              env={"WMCDT_RUNS_ROOT": str(root)})
+    assert more.exit_code == 0, more.output
+    assert (run / "eval-budget=96.mcap.superseded-1").read_bytes() == old
+    episodes = _final_eval(run)
+    assert len(episodes) == 2 and all(e["env_steps"] >= 300 for e in episodes)

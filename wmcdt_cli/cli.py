@@ -191,11 +191,12 @@ def _train_task(cfg: DictConfig) -> None:
 
 def _final_evaluation(cfg: DictConfig, run_dir: Path, title: str, console, out) -> None:
     """``train.final_eval``: the finished run's ``wmcdt eval`` (reused when already done)."""
-    from .evaluate import evaluate, set_aside_killed
+    from .evaluate import evaluate, set_aside_killed, set_aside_superseded
     from .progress import print_summary
 
     try:
         set_aside_killed(cfg, run_dir, log=console.print)
+        set_aside_superseded(cfg, run_dir, log=console.print)
         with torch_threads(cfg.threads):
             result = evaluate(cfg, run_dir, None, log=console.print)
     except UserError as exc:

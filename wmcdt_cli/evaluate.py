@@ -182,6 +182,26 @@ def set_aside_killed(cfg: DictConfig, run_dir: Path, log=print) -> Path | None:
     return moved
 
 
+def set_aside_superseded(cfg: DictConfig, run_dir: Path, log=print) -> Path | None:
+    """Rename the final evaluation of fewer env steps' weights (the run has been continued
+    since: ``--steps N``) to a numbered ``.superseded-<k>`` beside it and return the new path,
+    so that ``train.final_eval`` evaluates the new weights instead of refusing the old log."""
+    final = run_dir / eval_log_of(cfg)
+    if cfg.force or not final.exists():
+        return None
+    read = read_topics(final, ["/episode"])
+    stored = yaml.safe_load(read.metadata.get("config", {}).get("yaml", "")) or {}
+    new = OmegaConf.to_container(cfg, resolve=True)
+    before = (stored.get("train") or {}).get("env_steps")
+    if not (read.complete and isinstance(before, int) and before < int(cfg.train.env_steps)
+            and same_evaluation({**stored, "train": None}, {**new, "train": None})):
+        return None
+    moved = set_aside_numbered(final, "superseded")
+    log(f"the evaluation of the weights of {before} env steps was moved to {moved}; "
+        f"evaluating those of {cfg.train.env_steps}")
+    return moved
+
+
 def evaluate(cfg: DictConfig, run_dir: Path, progress=None, log=print) -> EvalResult:
     """Run ``cfg.eval.episodes`` episodes into ``run_dir/eval-budget=<U>.mcap``.
 
