@@ -17,15 +17,16 @@ def _played(log) -> tuple[dict, int]:
 
 def test_stored_settings_win_unless_the_command_line_chose_them():
     defaults = {"world": {"n_obstacles": 40, "size_m": 100}, "budget": 96, "eval": {"episodes": 20},
-                "channel": {"name": "uav_fading", "snr_db": 10}}
+                "channel": {"name": "uav_fading", "snr_db": 10}, "train": {"env_steps": 100000}}
     stored = {"world": {"n_obstacles": 3, "size_m": 100}, "budget": 64, "eval": {"episodes": 100},
-              "channel": {"name": "ideal"}}
+              "channel": {"name": "ideal"}, "train": {"env_steps": 40000}}
     composed = {**defaults, "eval": {"episodes": 2}}
     out = adopt_stored(stored, composed, defaults, chosen=["eval.episodes"])
-    # identity from the run (another component whole: no fading keys leak into `ideal`), the
-    # evaluation's own settings from the command line
+    # the run from DIR (another component whole: no fading keys leak into `ideal`; its training
+    # loop too), the evaluation's own settings from the command line
     assert out == {"world": {"n_obstacles": 3, "size_m": 100}, "budget": 64,
-                   "channel": {"name": "ideal"}, "eval": {"episodes": 2}}
+                   "channel": {"name": "ideal"}, "eval": {"episodes": 2},
+                   "train": {"env_steps": 40000}}
     # a value the user named wins even when it equals the default; so does a changed default
     chosen = {**composed, "budget": 96, "world": {"n_obstacles": 40, "size_m": 50}}
     out = adopt_stored(stored, chosen, defaults, chosen=["budget"])
@@ -45,8 +46,10 @@ def test_a_key_added_since_the_run_was_stored_takes_the_value_that_reproduces_it
 
 def test_eval_run_replays_a_run_stored_with_overrides(runner, runs_root):
     assert invoke(runner, "eval", "--episodes", "1", "--budget", "64", "method=random",
-                  "world.n_obstacles=3", "seed=4").exit_code == 0
+                  "world.n_obstacles=3", "seed=4", "train.env_steps=500").exit_code == 0
     run = runs_root / "default/random/budget=64/seed=4"
+    again = invoke(runner, "eval", "--episodes", "1", "--run", str(run))  # the same evaluation
+    assert again.exit_code == 0 and "already holds this evaluation" in again.output
     (run / "eval-budget=64.mcap").rename(run / "first.mcap")
     result = invoke(runner, "eval", "--episodes", "2", "--run", str(run))
     assert result.exit_code == 0, result.output

@@ -20,6 +20,9 @@ from .errors import UserError
 # run is measured, so a changed civ-corr default must not orphan the runs trained before it).
 VOLATILE_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir",
                  "runs_root", "scale_name", "train")
+# Keys that say how one command runs, not what it runs: `wmcdt eval --run DIR` takes every
+# other key from DIR's config.yaml (adopt_stored).
+COMMAND_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir", "runs_root")
 # Keys added to the configuration since runs were stored without them, each with the value that
 # reproduces the code from before it: an older config.yaml that lacks one matches a new config
 # holding that value, and no other. A key whose default changes what a run does is never listed
@@ -35,15 +38,18 @@ def stored_identity(cfg: dict) -> dict:
 def adopt_stored(stored: dict, composed: dict, defaults: dict, chosen: list[str]) -> dict:
     """The configuration that ``wmcdt eval --run DIR`` plays: the run as it was trained.
 
-    Every identity key (not ``VOLATILE_KEYS``) takes its value from DIR's config.yaml
+    Every key but ``COMMAND_KEYS`` (the run's identity, and its ``train`` loop, so that a
+    finished run's final evaluation is recognised) takes its value from DIR's config.yaml
     ``stored``, except where the command line chose it: a key an override names (``chosen``:
     ``channel``, ``world.n_obstacles``, ``budget``) or a value the command line's choices changed
-    from ``defaults`` (the selector a ``method=`` preset sets). Volatile keys (``eval``,
+    from ``defaults`` (the selector a ``method=`` preset sets). ``COMMAND_KEYS`` (``eval``,
     ``civ``, paths and flags) come from ``composed``, the command line's configuration. A chosen
     value that is not the stored one is then refused by ``check_run_dir``, as before.
     """
     out = dict(composed)
-    for key, value in stored_identity(stored).items():
+    for key, value in stored.items():
+        if key in COMMAND_KEYS:
+            continue
         merged = _overlay(value, composed.get(key, _ABSENT), defaults.get(key, _ABSENT), key,
                           tuple(chosen))
         if merged is not _ABSENT:
@@ -78,7 +84,7 @@ def _overlay(old, new, default, path: str, chosen: tuple[str, ...]):
 def same_evaluation(old: dict, new: dict) -> bool:
     """Whether two resolved configs describe the same evaluation (paths, flags and the
     civ-corr settings aside: ``wmcdt eval`` does not read them)."""
-    ignore = ("allocator", "civ", "force", "log", "progress", "run_dir", "runs_root")
+    ignore = set(COMMAND_KEYS) - {"eval"}
     return {k: v for k, v in old.items() if k not in ignore} == {
         k: v for k, v in new.items() if k not in ignore}
 
