@@ -163,11 +163,16 @@ def finished_result(cfg: DictConfig, run_dir: Path) -> EvalResult | None:
     if cfg.force or not final.exists():
         return None
     log = read_topics(final, ["/episode"])
-    stored = yaml.safe_load(log.metadata.get("config", {}).get("yaml", "")) or {}
+    stored = _logged_config(log)
     if log.complete and same_evaluation(stored, OmegaConf.to_container(cfg, resolve=True)):
         return EvalResult(final, log.records["/episode"], reused=True)
     why = "is incomplete" if not log.complete else "holds a different evaluation"
     raise UserError(f"{final} {why}; pass --force to replace it, or choose another --run")
+
+
+def _logged_config(log) -> dict:
+    """The resolved configuration an eval log's metadata records ({} for none)."""
+    return yaml.safe_load(log.metadata.get("config", {}).get("yaml", "")) or {}
 
 
 def set_aside_killed(cfg: DictConfig, run_dir: Path, log=print) -> Path | None:
@@ -190,7 +195,7 @@ def set_aside_superseded(cfg: DictConfig, run_dir: Path, log=print) -> Path | No
     if cfg.force or not final.exists():
         return None
     read = read_topics(final, ["/episode"])
-    stored = yaml.safe_load(read.metadata.get("config", {}).get("yaml", "")) or {}
+    stored = _logged_config(read)
     new = OmegaConf.to_container(cfg, resolve=True)
     before = (stored.get("train") or {}).get("env_steps")
     if not (read.complete and isinstance(before, int) and before < int(cfg.train.env_steps)

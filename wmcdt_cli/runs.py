@@ -18,11 +18,10 @@ from .errors import UserError
 # settings only, so a finished run can be continued with more env steps; ``log`` says what the
 # log files hold beside the results, not what the run is; ``eval`` and ``civ`` are how a trained
 # run is measured, so a changed civ-corr default must not orphan the runs trained before it).
-VOLATILE_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir",
-                 "runs_root", "scale_name", "train")
-# Keys that say how one command runs, not what it runs: `wmcdt eval --run DIR` takes every
-# other key from DIR's config.yaml (adopt_stored).
+# Of those, the keys that say how one command runs, not what it runs: `wmcdt eval --run DIR`
+# takes every other key from DIR's config.yaml (adopt_stored).
 COMMAND_KEYS = ("allocator", "civ", "eval", "force", "log", "progress", "run_dir", "runs_root")
+VOLATILE_KEYS = (*COMMAND_KEYS, "scale_name", "train")
 # Keys added to the configuration since runs were stored without them, each with the value that
 # reproduces the code from before it: an older config.yaml that lacks one matches a new config
 # holding that value, and no other. A key whose default changes what a run does is never listed
