@@ -109,9 +109,8 @@ def eval_command(
     force: Annotated[bool, typer.Option(help="Replace an existing eval log.")] = False,
 ) -> None:
     """Play evaluation episodes and write [bold]eval-budget=<U>.mcap[/] in the run directory."""
-    from .launch import adopt_run_config, compose_checked, run_hydra, split_args
+    from .launch import run_hydra, split_args
 
-    adopted = None
     try:
         flags, overrides = split_args(list(ctx.args))
         if budget is not None:
@@ -128,9 +127,7 @@ def eval_command(
             overrides.append(_run_option(run, "an existing run directory"))
         if force:
             overrides.append("force=true")
-        cfgs = compose_checked("eval", overrides, sweep=_multirun(flags))
-        if run is not None:
-            cfgs = [adopted := adopt_run_config(cfgs[0], run.resolve(), overrides)]
+        cfgs, adopted = _composed(overrides, run, sweep=_multirun(flags))
         for cfg in cfgs:
             if not _runs_nothing(flags):
                 from .evaluate import preflight
@@ -139,6 +136,18 @@ def eval_command(
     except UserError as exc:
         fail(str(exc))
     run_hydra("eval", _with_config(_eval_task, adopted), [*flags, *overrides], prog="wmcdt eval")
+
+
+def _composed(overrides: list[str], run: Path | None, sweep: bool = False):
+    """Every configuration the command plays, and with ``--run DIR`` the one adopted from
+    DIR's config.yaml (launch.adopt_run_config), else None."""
+    from .launch import adopt_run_config, compose_checked
+
+    cfgs = compose_checked("eval", overrides, sweep=sweep)
+    if run is None:
+        return cfgs, None
+    adopted = adopt_run_config(cfgs[0], run.resolve(), overrides)
+    return [adopted], adopted
 
 
 def _with_config(task, adopted: DictConfig | None):
@@ -289,9 +298,8 @@ def civ_corr_command(
     """CIV̂, myopic VoI, saliency and confidence of sent tokens against their true
     counterfactual gain under both protocols, with reliabilities and a placebo:
     [bold]civ-corr.mcap[/], the correlation and reliability tables and a scatter."""
-    from .launch import adopt_run_config, compose_checked, override_key, run_hydra, split_args
+    from .launch import override_key, run_hydra, split_args
 
-    adopted = None
     try:
         flags, overrides = split_args(list(ctx.args))
         if run is None and not any(override_key(o) == "method" for o in overrides):
@@ -305,9 +313,7 @@ def civ_corr_command(
             overrides.append(_run_option(run, "a trained run directory"))
         if force:
             overrides.append("force=true")
-        cfgs = compose_checked("eval", overrides)
-        if run is not None:
-            cfgs = [adopted := adopt_run_config(cfgs[0], run.resolve(), overrides)]
+        cfgs, adopted = _composed(overrides, run)
         for cfg in cfgs:
             if not _runs_nothing(flags):
                 from .civ_corr import civ_preflight
