@@ -5,7 +5,7 @@ defaults:
   - _self_
   - world: default
   - channel: uav_fading
-  - encoder: recon_event   # reconstruction codes + event head; encoder=default: the paper's TD + value L_enc
+  - encoder: default
   - selector: random
   - twin: default
   - method: oracle        # after selector: a method may choose its own default selector

@@ -1,4 +1,4 @@
-# `wmcdt pretrain-encoder`: stage 1 of Algorithm 1, the shared pretrained encoder artifact (recon_event by default).
+# `wmcdt pretrain-encoder`: stage 1 of Algorithm 1, the shared TD-pretrained encoder artifact.
 defaults:
   - eval                   # the same world, encoder, pretrain, seed and γ keys as `wmcdt eval`
   - _self_

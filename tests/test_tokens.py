@@ -233,8 +233,7 @@ def test_stage1_value_gamma_sets_the_value_target_discount_and_keeps_the_default
 
 def test_event_topk_without_an_event_head_is_refused_before_anything_is_built(tmp_path):
     runner = CliRunner(env={"WMCDT_RUNS_ROOT": str(tmp_path)})
-    # the paper's TD encoder has no event head (the default recon_event has one)
-    result = runner.invoke(app, ["eval", "method=bc", "selector=event_topk", "encoder=default", *TINY])
+    result = runner.invoke(app, ["eval", "method=bc", "selector=event_topk", *TINY])
     assert result.exit_code == 2
     assert "give encoder.event_weight > 0" in result.stderr and "Traceback" not in result.output
     assert not any(tmp_path.iterdir())  # no encoder artifact, no run directory

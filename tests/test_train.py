@@ -233,9 +233,7 @@ def test_a_run_stored_before_a_key_was_added_matches_only_the_value_of_the_older
     with pytest.raises(UserError, match=r"method.replay_value_weight: 0.0 -> 0.3"):
         check_run_dir(tmp_path, OmegaConf.create(
             {**old, "method": {**old["method"], "replay_value_weight": 0.3}}), force=False)
-    # the encoder of the code before these keys: the paper's TD encoder (encoder=default); the
-    # project's default recon_event sets event_weight, and it is a different encoder name
-    cfg = compose_checked("eval", ["method=wmcdt", "encoder=default"])[0]
+    cfg = compose_checked("eval", ["method=wmcdt"])[0]
     for key, before in ADDED_KEYS.items():  # each names a key the configuration has
         assert OmegaConf.select(cfg, key, default="<absent>") != "<absent>", key
         assert OmegaConf.select(cfg, key) == before, key  # whose default is the older code

@@ -1,7 +1,5 @@
-# The semantic encoder f_ω with its 8-bit codebook (docs/tokens.md), trained by the paper's L_enc
-# (TD + value). It is the base every encoder preset extends; the project's default is recon_event
-# (conf/eval.yaml; docs/tokens.md, "The default encoder"). Variants for the ablation:
-# encoder.variant=td (this file) | reconstruction | no_td | no_action_cond | frozen.
+# The semantic encoder f_ω with its 8-bit codebook (docs/tokens.md); variants for the ablation:
+# encoder.variant=td (default) | reconstruction | no_td | no_action_cond | frozen.
 name: default
 image_height_px: 32
 image_width_px: 64

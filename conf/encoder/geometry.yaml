@@ -2,7 +2,7 @@
 # columns, the range to the nearest obstacle blocking level flight and how far it rises above the
 # UAV (privileged simulator geometry, centralised training only), and each token reads its whole
 # column (context_rows=3), so that any token of a column can tell what lies at its bearing.
-# Everything else is the base encoder, encoder=default (docs/tokens.md, "Geometry-supervised tokens").
+# Everything else is the default encoder (docs/tokens.md, "Geometry-supervised tokens").
 defaults:
   - default
   - _self_

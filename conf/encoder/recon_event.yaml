@@ -3,7 +3,7 @@
 # class-balanced head on the tokens, to tell whether the exploration flight crashes within
 # 4 slots (event_weight). The codebook then describes what the patches show, whatever the
 # network's initialisation, and selector=event_topk can send the patches that signal a crash.
-# Everything else is the base encoder, encoder=default (docs/tokens.md, "Reconstruction codes").
+# Everything else is the default encoder (docs/tokens.md, "Reconstruction codes").
 defaults:
   - default
   - _self_

@@ -3,7 +3,6 @@
 # horizon H, at 96 bits/slot. The run directory carries the variant and H.
 defaults:
   - override /method: wmcdt
-  - override /encoder: default   # the paper's encoder, whose L_enc terms the variants take apart
 experiment_name: ablation_encoder
 budget: 96
 run_dir: ${runs_root}/${experiment_name}/${method.label}/encoder=${encoder.variant}/H=${method.horizon}/budget=${budget}/seed=${seed}

@@ -4,7 +4,6 @@
 # H = 10, gamma 0.99, lambda 0.95. Use with method=wmcdt (or a learned baseline).
 defaults:
   - override /method: wmcdt
-  - override /encoder: default   # the paper's L_enc (TD + value), not the project's recon_event
 experiment_name: paper
 pretrain:
   transitions: 50000
